@@ -1,0 +1,1 @@
+"""oisac: optical integrated sensing and communication for cooperative mobile robots."""

@@ -1,0 +1,161 @@
+"""Channel coding: packets to the bits a frame carries, and back.
+
+Default mode: a 40-bit payload ``[version:2][auth:1][reserved:1][seq:12][v:10][omega:10]
+[reserved:4]``, a 24-bit check (CRC-24 now; the field a truncated MAC will fill when a key
+is configured), Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is
+rejected unless it happens to pass both the Reed-Solomon decoder and the CRC.
+
+Paper mode: 8-bit levels of v and omega; each high-nibble bit sent 5 times, each low-nibble
+bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is rejected.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import reedsolo
+
+from oisac.errors import DecodeError
+from oisac.link.crc import crc24
+from oisac.link.packet import SEQ_BITS, Packet, VelocityLimits, dequantise, quantise
+
+__all__ = [
+    "DEFAULT_CODED_BITS",
+    "DEFAULT_VALUE_BITS",
+    "PAPER_CODED_BITS",
+    "PAPER_VALUE_BITS",
+    "decode_default",
+    "decode_paper",
+    "encode_default",
+    "encode_paper",
+]
+
+DEFAULT_VALUE_BITS = 10
+PAPER_VALUE_BITS = 8
+_VERSION = 1
+_PAYLOAD_BYTES = 5
+_CHECK_BYTES = 3
+_PARITY_BYTES = 4
+_INFO_BYTES = _PAYLOAD_BYTES + _CHECK_BYTES
+DEFAULT_CODED_BYTES = _INFO_BYTES + _PARITY_BYTES
+DEFAULT_CODED_BITS = DEFAULT_CODED_BYTES * 8
+_REPEATS = (5, 5, 5, 5, 3, 3, 3, 3)  # per bit of an 8-bit level, high bit first
+PAPER_CODED_BITS = 2 * sum(_REPEATS)
+
+_RS = reedsolo.RSCodec(_PARITY_BYTES, nsize=DEFAULT_CODED_BYTES)
+
+
+def _payload(packet: Packet, limits: VelocityLimits) -> bytes:
+    qv = quantise(packet.v, limits.v_max, DEFAULT_VALUE_BITS)
+    qw = quantise(packet.omega, limits.omega_max, DEFAULT_VALUE_BITS)
+    seq = int(packet.seq or 0)
+    word = _VERSION
+    word = (word << 2) | 0  # auth flag, reserved
+    word = (word << SEQ_BITS) | seq
+    word = (word << DEFAULT_VALUE_BITS) | qv
+    word = (word << DEFAULT_VALUE_BITS) | qw
+    word <<= 4  # reserved
+    return word.to_bytes(_PAYLOAD_BYTES, "big")
+
+
+def encode_default(packet: Packet, limits: VelocityLimits) -> np.ndarray:
+    """Encode a default-mode packet.
+
+    Args:
+        packet: Packet with ``seq`` in [0, 4095]; checked by the caller.
+        limits: Velocity range of the quantiser.
+
+    Returns:
+        (96,) uint8 array of coded bits, byte-major, most significant bit first.
+    """
+    payload = _payload(packet, limits)
+    info = payload + crc24(payload).to_bytes(_CHECK_BYTES, "big")
+    coded = bytes(_RS.encode(info))
+    return np.unpackbits(np.frombuffer(coded, dtype=np.uint8))
+
+
+def decode_default(
+    bits: np.ndarray, byte_confidence: np.ndarray | None, limits: VelocityLimits
+) -> Packet:
+    """Decode 96 coded bits; on failure retry with the least confident bytes erased.
+
+    Args:
+        bits: (96,) array of 0/1.
+        byte_confidence: (12,) confidence per coded byte (higher is surer), or None.
+        limits: Velocity range of the quantiser.
+
+    Returns:
+        The decoded packet.
+
+    Raises:
+        DecodeError: Reed-Solomon failed, the CRC does not match, or the header is unknown.
+    """
+    coded = np.packbits(np.asarray(bits, dtype=np.uint8)).tobytes()
+    attempts: list[list[int]] = [[]]
+    if byte_confidence is not None:
+        order = [int(i) for i in np.argsort(byte_confidence)]
+        attempts += [sorted(order[:2]), sorted(order[:4])]
+    reason = "reed-solomon decoding failed"
+    for erasures in attempts:
+        try:
+            info = bytes(_RS.decode(coded, erase_pos=erasures or None)[0])
+        except reedsolo.ReedSolomonError:
+            continue
+        payload, check = info[:_PAYLOAD_BYTES], info[_PAYLOAD_BYTES:]
+        if crc24(payload) != int.from_bytes(check, "big"):
+            reason = "crc mismatch"
+            continue
+        return _parse(payload, limits)
+    raise DecodeError(reason)
+
+
+def _parse(payload: bytes, limits: VelocityLimits) -> Packet:
+    word = int.from_bytes(payload, "big")
+    reserved_low = word & 0xF
+    word >>= 4
+    qw = word & ((1 << DEFAULT_VALUE_BITS) - 1)
+    word >>= DEFAULT_VALUE_BITS
+    qv = word & ((1 << DEFAULT_VALUE_BITS) - 1)
+    word >>= DEFAULT_VALUE_BITS
+    seq = word & ((1 << SEQ_BITS) - 1)
+    word >>= SEQ_BITS
+    flags = word & 0b11
+    version = word >> 2
+    if version != _VERSION:
+        raise DecodeError(f"unknown packet version {version}")
+    if flags & 0b10:
+        raise DecodeError("authenticated packet but no key is configured")
+    if flags & 0b01 or reserved_low:
+        raise DecodeError("reserved bits set")
+    return Packet(
+        v=dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS),
+        omega=dequantise(qw, limits.omega_max, DEFAULT_VALUE_BITS),
+        seq=seq,
+    )
+
+
+def _level_bits(level: int) -> list[int]:
+    return [(level >> (7 - i)) & 1 for i in range(8)]
+
+
+def encode_paper(packet: Packet, limits: VelocityLimits) -> np.ndarray:
+    """Encode a paper-mode packet: (64,) uint8 bits, v's 32 then omega's 32."""
+    out: list[int] = []
+    for value, vmax in ((packet.v, limits.v_max), (packet.omega, limits.omega_max)):
+        for bit, times in zip(_level_bits(quantise(value, vmax, PAPER_VALUE_BITS)), _REPEATS, strict=True):
+            out += [bit] * times
+    return np.array(out, dtype=np.uint8)
+
+
+def decode_paper(bits: np.ndarray, limits: VelocityLimits) -> Packet:
+    """Majority-decode 64 paper-mode bits to a packet (``seq`` is None)."""
+    flat = np.asarray(bits, dtype=np.int64).ravel()
+    values = []
+    pos = 0
+    for vmax in (limits.v_max, limits.omega_max):
+        level = 0
+        for times in _REPEATS:
+            ones = int(flat[pos : pos + times].sum())
+            level = (level << 1) | int(2 * ones > times)
+            pos += times
+        values.append(dequantise(level, vmax, PAPER_VALUE_BITS))
+    return Packet(v=values[0], omega=values[1], seq=None)

@@ -1,0 +1,283 @@
+"""Finding the screen's four feature markers in a grey camera image.
+
+Stages, as in the paper (Sec. II.A): binarise; trace the contour hierarchy (Suzuki border
+following, which is what the paper's Canny-then-contours step feeds; on a binary image the
+borders are the edges) and keep squares nested three deep as candidates; accept a pair of
+candidates only if the profile between their centres shows the stripe count of a long or a
+short edge; assemble A, B, C, D from two long and two short edges; verify every stripe through
+the homography. Centres are sub-pixel: the intersection of the diagonals of the outer square,
+whose sides are line fits to the contour, is the projection of the marker's centre.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from oisac.link.layout import ScreenLayout
+
+__all__ = ["MarkerCandidate", "find_candidates", "find_screen", "stripe_score"]
+
+# Area ratios of the nested contours to the outer one; the layout's are (4/6)^2 and (2/6)^2,
+# binarisation of small blurred markers moves them a lot.
+_HOLE_RATIO = (0.12, 0.8)
+_CORE_RATIO = (0.02, 0.45)
+_MIN_AREA_PX = 20.0
+_MAX_CANDIDATES = 40
+
+
+@dataclass(frozen=True)
+class MarkerCandidate:
+    """A nested-square contour that may be one of the four markers.
+
+    Attributes:
+        centre: (2,) sub-pixel centre in image pixels.
+        size: Square root of the outer contour's area, pixels.
+    """
+
+    centre: np.ndarray
+    size: float
+
+
+def _line_fit_centre(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
+    """Centre of a projected square from line fits to its four sides."""
+    pts = contour.reshape(-1, 2).astype(np.float64)
+    lines = []
+    for k in range(4):
+        p, q = corners[k], corners[(k + 1) % 4]
+        d = q - p
+        length = float(np.hypot(*d))
+        if length < 2:
+            return None
+        d /= length
+        rel = pts - p
+        t = rel @ d
+        off = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])
+        sel = (t > 0.15 * length) & (t < 0.85 * length) & (off < 0.15 * length + 1.0)
+        if int(sel.sum()) < 2:
+            return None
+        vx, vy, x0, y0 = cv2.fitLine(pts[sel].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+        lines.append(np.cross([x0, y0, 1.0], [x0 + vx, y0 + vy, 1.0]))
+    refined = []
+    for k in range(4):
+        h = np.cross(lines[k - 1], lines[k])
+        if abs(h[2]) < 1e-12:
+            return None
+        refined.append(h[:2] / h[2])
+    c = np.cross(
+        np.cross([*refined[0], 1.0], [*refined[2], 1.0]),
+        np.cross([*refined[1], 1.0], [*refined[3], 1.0]),
+    )
+    if abs(c[2]) < 1e-12:
+        return None
+    return np.asarray(c[:2] / c[2], dtype=np.float64)
+
+
+def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 0)) -> list[MarkerCandidate]:
+    """Nested-square candidates in a grey image.
+
+    Args:
+        gray: (H, W) uint8 image or region of interest.
+        block: Adaptive-threshold window, pixels (odd, >= 3).
+        offset: ``(x, y)`` of the region's top-left corner in the full image.
+
+    Returns:
+        Candidates in full-image pixel coordinates, largest first, at most 40.
+    """
+    binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -8)
+    contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return []
+    hier = hierarchy[0]
+    found: list[MarkerCandidate] = []
+    for i, cnt in enumerate(contours):
+        child = int(hier[i][2])
+        if child < 0 or len(cnt) < 8:
+            continue
+        area = cv2.contourArea(cnt)
+        if area < _MIN_AREA_PX:
+            continue
+        hole, hole_area = _largest_child(contours, hier, child)
+        if hole < 0 or int(hier[hole][2]) < 0:
+            continue
+        core, core_area = _largest_child(contours, hier, int(hier[hole][2]))
+        if not (_HOLE_RATIO[0] < hole_area / area < _HOLE_RATIO[1]):
+            continue
+        if not (_CORE_RATIO[0] < core_area / area < _CORE_RATIO[1]):
+            continue
+        hull = cv2.convexHull(cnt)
+        if area < 0.8 * cv2.contourArea(hull):
+            continue
+        m = cv2.moments(contours[core])
+        if m["m00"] <= 0:
+            continue
+        core_centre = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        size = float(np.sqrt(area))
+        centre = core_centre
+        quad = cv2.approxPolyDP(hull, 0.08 * cv2.arcLength(hull, True), True)
+        if len(quad) == 4:
+            fitted = _line_fit_centre(cnt, quad.reshape(4, 2).astype(np.float64))
+            if fitted is not None and np.hypot(*(fitted - core_centre)) < 0.2 * size:
+                centre = fitted
+        found.append(MarkerCandidate(centre=centre + np.asarray(offset, dtype=np.float64), size=size))
+    found.sort(key=lambda c: -c.size)
+    return found[:_MAX_CANDIDATES]
+
+
+def _largest_child(contours: tuple[np.ndarray, ...], hier: np.ndarray, first: int) -> tuple[int, float]:
+    best, best_area = -1, 0.0
+    k = first
+    while k >= 0:
+        a = cv2.contourArea(contours[k])
+        if a > best_area:
+            best, best_area = k, a
+        k = int(hier[k][0])
+    return best, best_area
+
+
+def _count_white_runs(profile: np.ndarray) -> int:
+    """White runs in a profile, with hysteresis; -1 if it has too little contrast."""
+    lo, hi = np.percentile(profile, [5, 95])
+    if hi - lo < 20:
+        return -1
+    mid, hyst = (lo + hi) / 2, 0.12 * (hi - lo)
+    # samples inside the hysteresis band keep the previous state, so drop them
+    decided = profile[(profile > mid + hyst) | (profile < mid - hyst)] > mid
+    if decided.size == 0:
+        return 0
+    rises = int(np.count_nonzero(decided[1:] & ~decided[:-1]))
+    return rises + int(decided[0])
+
+
+def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear grey values at (N, 2) float pixel positions (NaN-free; outside reads 0)."""
+    mx = np.ascontiguousarray(pts[:, 0], dtype=np.float32).reshape(1, -1)
+    my = np.ascontiguousarray(pts[:, 1], dtype=np.float32).reshape(1, -1)
+    out = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.ravel().astype(np.float64)
+
+
+def _pair_kinds(gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLayout) -> dict[tuple[int, int], int]:
+    """Stripe count (long or short edge) seen between candidate pairs that show one."""
+    expected = {
+        4 + (layout.stripes_long + 1) // 2: layout.stripes_long,
+        4 + (layout.stripes_short + 1) // 2: layout.stripes_short,
+    }
+    kinds: dict[tuple[int, int], int] = {}
+    for i, j in itertools.combinations(range(len(cands)), 2):
+        a, b = cands[i], cands[j]
+        ratio = a.size / b.size
+        dist = float(np.hypot(*(b.centre - a.centre)))
+        mean_size = 0.5 * (a.size + b.size)
+        if not (0.4 < ratio < 2.5) or not (1.5 * mean_size < dist < 10 * mean_size):
+            continue
+        n = int(2 * dist) + 1
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        runs = _count_white_runs(_sample(gray, a.centre + t * (b.centre - a.centre)))
+        if runs in expected:
+            kinds[(i, j)] = expected[runs]
+    return kinds
+
+
+def _order_quad(pts: np.ndarray) -> np.ndarray | None:
+    """Order four points as A (top-left), B (top-right), C (bottom-left), D (bottom-right)."""
+    by_y = pts[np.argsort(pts[:, 1])]
+    top, bottom = by_y[:2], by_y[2:]
+    a, b = top[np.argsort(top[:, 0])]
+    c, d = bottom[np.argsort(bottom[:, 0])]
+    quad = np.array([a, b, c, d])
+    # convex, consistently wound A -> B -> D -> C
+    ring = quad[[0, 1, 3, 2]]
+    cross = [
+        float(np.cross(ring[(k + 1) % 4] - ring[k], ring[(k + 2) % 4] - ring[(k + 1) % 4]))
+        for k in range(4)
+    ]
+    if not (all(c > 0 for c in cross) or all(c < 0 for c in cross)):
+        return None
+    return quad
+
+
+def stripe_score(gray: np.ndarray, screen_to_image: np.ndarray, layout: ScreenLayout, warp: object = None) -> float:
+    """Fraction of stripe/gap neighbours whose brightness order matches the layout.
+
+    Args:
+        gray: (H, W) uint8 image.
+        screen_to_image: 3x3 homography from screen pixels to (ideal) image pixels.
+        layout: Screen layout.
+        warp: Optional callable mapping (N, 2) ideal pixels to raw pixels (lens distortion).
+
+    Returns:
+        Score in [0, 1]; 0 if the white/black contrast is too low to tell.
+    """
+    centres = layout.marker_centres_px
+    pts_screen, whites = [], []
+    for i, j, count in layout.edges:
+        a, b = centres[i], centres[j]
+        length = float(np.hypot(*(b - a)))
+        fr = layout.stripe_fractions(count, length)
+        gap = (layout.marker_px / 2 + layout.gap_px / 2) / length
+        fr = np.concatenate([[gap], fr, [1 - gap]])
+        pts_screen.append(a + fr[:, None] * (b - a))
+        w = np.zeros(fr.size, dtype=bool)
+        w[1:-1:2] = True
+        whites.append(w)
+    screen = np.concatenate(pts_screen)
+    img_pts = cv2.perspectiveTransform(screen.reshape(-1, 1, 2), screen_to_image).reshape(-1, 2)
+    if warp is not None:
+        img_pts = warp(img_pts)  # type: ignore[operator]
+    values = _sample(gray, img_pts)
+    white = np.concatenate(whites)
+    if values[white].mean() - values[~white].mean() < 15:
+        return 0.0
+    good = total = 0
+    start = 0
+    for w in whites:
+        seg = values[start : start + w.size]
+        start += w.size
+        diffs = np.diff(seg) * np.where(w[1:], 1, -1)
+        good += int((diffs > 0).sum())
+        total += diffs.size
+    return good / total
+
+
+def find_screen(
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    previous: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """Quadruples of candidate centres with the stripe pattern of the screen's four edges.
+
+    Args:
+        gray: (H, W) uint8 full image.
+        cands: Candidates from :func:`find_candidates`.
+        layout: Screen layout.
+        previous: (4, 2) points of the last accepted screen, to rank candidates near it first.
+
+    Returns:
+        (4, 2) arrays A, B, C, D, best first (nearest ``previous``, else largest).
+    """
+    kinds = _pair_kinds(gray, cands, layout)
+    longs = [p for p, k in kinds.items() if k == layout.stripes_long]
+    shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
+    quads: list[np.ndarray] = []
+    for (i, j), (k, m) in itertools.combinations(longs, 2):
+        if len({i, j, k, m}) < 4:
+            continue
+        idx = [i, j, k, m]
+        pts = np.array([cands[n].centre for n in idx])
+        quad = _order_quad(pts)
+        if quad is None:
+            continue
+        index_of = {tuple(cands[n].centre): n for n in idx}
+        a, b, c, d = (index_of[tuple(p)] for p in quad)
+        if tuple(sorted((a, c))) in shorts and tuple(sorted((b, d))) in shorts:
+            quads.append(quad)
+    if previous is not None:
+        quads.sort(key=lambda q: float(np.abs(q - previous).sum()))
+    else:
+        quads.sort(key=lambda q: -float(cv2.contourArea(q[[0, 1, 3, 2]].astype(np.float32))))
+    return quads

@@ -1,0 +1,143 @@
+"""Modulation: coded bits to the pixel matrix and back.
+
+``CellModem`` (default mode) shows each coded bit as one black or white cell, whitened by a
+fixed PN9 sequence so that every frame is about half white; a byte fills a 4 x 2 block of
+cells, so a local blur or glare spot costs few Reed-Solomon symbols.
+
+``FftModem`` (paper mode, PixNet-like) puts the bits as QPSK symbols on low-frequency bins of
+an N x N spectrum with Hermitian symmetry, so the inverse 2-D FFT is a real intensity pattern;
+the receiver takes the 2-D FFT of the rectified matrix and reads the signs back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from oisac.errors import InputError
+
+__all__ = ["CellModem", "FftModem"]
+
+
+def _pn9(n: int) -> np.ndarray:
+    """First ``n`` bits of the PN9 sequence x^9 + x^5 + 1 (seed all ones)."""
+    state = 0x1FF
+    out = np.empty(n, dtype=np.uint8)
+    for i in range(n):
+        out[i] = state & 1
+        feedback = (state ^ (state >> 5)) & 1
+        state = (state >> 1) | (feedback << 8)
+    return out
+
+
+class CellModem:
+    """Binary cells in a ``cells_y x cells_x`` grid (default mode).
+
+    Args:
+        cells_x: Cells per row (a multiple of 4).
+        cells_y: Rows of cells (a multiple of 2).
+    """
+
+    def __init__(self, cells_x: int, cells_y: int) -> None:
+        if cells_x % 4 or cells_y % 2:
+            raise InputError("CellModem: cells_x must be a multiple of 4 and cells_y of 2")
+        self.cells_x = cells_x
+        self.cells_y = cells_y
+        self.n_bits = cells_x * cells_y
+        self._whitening = _pn9(self.n_bits)
+        # cell index (row-major) of coded bit k: byte b fills a 4 x 2 block
+        blocks_x = cells_x // 4
+        order = np.empty(self.n_bits, dtype=np.int64)
+        for k in range(self.n_bits):
+            byte, bit = divmod(k, 8)
+            by, bx = divmod(byte, blocks_x)
+            row = by * 2 + bit // 4
+            col = bx * 4 + bit % 4
+            order[k] = row * cells_x + col
+        self._cell_of_bit = order
+
+    def pattern(self, bits: np.ndarray) -> np.ndarray:
+        """Cell image for ``bits``: (cells_y, cells_x) uint8, 255 for white, 0 for black."""
+        flat = np.asarray(bits, dtype=np.uint8).ravel()
+        if flat.size != self.n_bits:
+            raise InputError(f"CellModem needs {self.n_bits} bits, got {flat.size}")
+        cells = np.empty(self.n_bits, dtype=np.uint8)
+        cells[self._cell_of_bit] = flat ^ self._whitening
+        return (cells * 255).reshape(self.cells_y, self.cells_x)
+
+    def demodulate(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Bits from per-cell intensities.
+
+        Args:
+            samples: (cells_y * cells_x,) mean intensity of each cell, row-major.
+
+        Returns:
+            ``(bits, byte_confidence, contrast)``: (n_bits,) uint8 bits, (n_bits/8,) confidence
+            of each byte (distance of its least certain cell from the threshold, in units of
+            the white-black spread), and the spread itself in intensity units.
+        """
+        s = np.asarray(samples, dtype=np.float64).ravel()
+        # two-means threshold: whitening keeps both classes populated
+        thr = 0.5 * (float(s.min()) + float(s.max()))
+        for _ in range(4):
+            hi, lo = s[s > thr], s[s <= thr]
+            if hi.size == 0 or lo.size == 0:
+                break
+            thr = 0.5 * (float(hi.mean()) + float(lo.mean()))
+        hi, lo = s[s > thr], s[s <= thr]
+        spread = float(hi.mean() - lo.mean()) if hi.size and lo.size else 0.0
+        cells = (s > thr).astype(np.uint8)
+        bits = cells[self._cell_of_bit] ^ self._whitening
+        margin = np.abs(s[self._cell_of_bit] - thr) / max(spread, 1e-9)
+        return bits, margin.reshape(-1, 8).min(axis=1), spread
+
+
+class FftModem:
+    """QPSK on the lowest 2-D frequency bins of an ``n x n`` matrix (paper mode).
+
+    Args:
+        n: Matrix side in blocks.
+        n_bits: Number of bits (even); ``n_bits / 2`` bins are used.
+    """
+
+    def __init__(self, n: int = 16, n_bits: int = 64) -> None:
+        if n_bits % 2:
+            raise InputError("FftModem: n_bits must be even")
+        half = n // 2
+        bins = [
+            (kx, ky)
+            for ky in range(0, half)
+            for kx in range(-half + 1, half)
+            if ky > 0 or kx > 0
+        ]
+        bins.sort(key=lambda k: (k[0] ** 2 + k[1] ** 2, k[1], k[0]))
+        if len(bins) < n_bits // 2:
+            raise InputError("FftModem: matrix too small for the number of bits")
+        self.n = n
+        self.n_bits = n_bits
+        self._bins = np.array(bins[: n_bits // 2], dtype=np.int64)
+
+    def pattern(self, bits: np.ndarray) -> np.ndarray:
+        """Intensity matrix for ``bits``: (n, n) uint8 spanning the full display range."""
+        flat = np.asarray(bits, dtype=np.float64).ravel()
+        if flat.size != self.n_bits:
+            raise InputError(f"FftModem needs {self.n_bits} bits, got {flat.size}")
+        symbols = (2 * flat[0::2] - 1) + 1j * (2 * flat[1::2] - 1)
+        spectrum = np.zeros((self.n, self.n), dtype=np.complex128)
+        ky, kx = self._bins[:, 1], self._bins[:, 0]
+        spectrum[ky % self.n, kx % self.n] = symbols
+        spectrum[(-ky) % self.n, (-kx) % self.n] = np.conj(symbols)
+        field = np.fft.ifft2(spectrum).real
+        field /= np.abs(field).max()
+        return np.clip(np.round(127.5 + 127.5 * field), 0, 255).astype(np.uint8)
+
+    def demodulate(self, grid: np.ndarray) -> np.ndarray:
+        """Bits from an (n, n) rectified intensity matrix: (n_bits,) uint8."""
+        g = np.asarray(grid, dtype=np.float64)
+        if g.shape != (self.n, self.n):
+            raise InputError(f"FftModem needs a {self.n}x{self.n} matrix, got {g.shape}")
+        spectrum = np.fft.fft2(g - g.mean())
+        values = spectrum[self._bins[:, 1] % self.n, self._bins[:, 0] % self.n]
+        bits = np.empty(self.n_bits, dtype=np.uint8)
+        bits[0::2] = values.real > 0
+        bits[1::2] = values.imag > 0
+        return bits

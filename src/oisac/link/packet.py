@@ -1,0 +1,108 @@
+"""What one screen frame carries: the leader's velocity, a sequence number, and the modes.
+
+``paper`` mode is the paper's design (8 bits per value, repetition coding, FFT modulation);
+``default`` mode is oisac's own (10 bits per value, a 12-bit sequence number, CRC-24 and
+Reed-Solomon coding, binary cells). Both share the screen layout.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from oisac.errors import InputError
+
+__all__ = ["Mode", "Packet", "VelocityLimits", "dequantise", "quantise"]
+
+
+class Mode(StrEnum):
+    """Link mode: the paper's design or oisac's default design."""
+
+    PAPER = "paper"
+    DEFAULT = "default"
+
+    @classmethod
+    def parse(cls, value: str | Mode) -> Mode:
+        """Return the mode named by ``value``.
+
+        Raises:
+            InputError: ``value`` names no mode.
+        """
+        try:
+            return cls(value)
+        except ValueError:
+            names = ", ".join(m.value for m in cls)
+            raise InputError(f"unknown mode {value!r}; choose one of: {names}") from None
+
+
+@dataclass(frozen=True)
+class VelocityLimits:
+    """Velocity range the link encodes (SPEC defaults).
+
+    Attributes:
+        v_max: Largest linear speed, m/s; values span [-v_max, +v_max].
+        omega_max: Largest angular speed, rad/s; values span [-omega_max, +omega_max].
+    """
+
+    v_max: float = 0.6
+    omega_max: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "omega_max"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InputError(f"VelocityLimits.{name} must be a positive number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Packet:
+    """One decoded (or to-be-sent) packet.
+
+    Attributes:
+        v: Leader linear velocity, m/s (leader frame, forward positive).
+        omega: Leader angular velocity, rad/s (counter-clockwise positive).
+        seq: Sequence number (default mode, 0..4095), or None in paper mode.
+    """
+
+    v: float
+    omega: float
+    seq: int | None = None
+
+    def check(self, limits: VelocityLimits, mode: Mode) -> None:
+        """Raise InputError unless the packet can be sent in ``mode`` within ``limits``."""
+        for name, value, vmax in (("v", self.v, limits.v_max), ("omega", self.omega, limits.omega_max)):
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise InputError(f"packet {name} must be a finite number, got {value!r}")
+            if abs(value) > vmax * (1 + 1e-9):
+                raise InputError(f"packet {name}={value} is outside [-{vmax}, {vmax}]")
+        if mode is Mode.DEFAULT:
+            if not isinstance(self.seq, int) or isinstance(self.seq, bool):
+                raise InputError(f"default mode needs an integer seq, got {self.seq!r}")
+            if not 0 <= self.seq < SEQ_MODULUS:
+                raise InputError(f"seq={self.seq} is outside [0, {SEQ_MODULUS - 1}]")
+
+    def as_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready form ``{"v", "omega", "seq"}``."""
+        return {"v": self.v, "omega": self.omega, "seq": self.seq}
+
+
+SEQ_BITS = 12
+SEQ_MODULUS = 1 << SEQ_BITS
+
+
+def quantise(value: float, vmax: float, bits: int) -> int:
+    """Map ``value`` in [-vmax, vmax] to an integer level in [0, 2**bits - 1].
+
+    The levels are uniform and include both ends, so the error of :func:`dequantise` is at
+    most ``vmax / (2**bits - 1)``.
+    """
+    levels = (1 << bits) - 1
+    q = round((value + vmax) / (2 * vmax) * levels)
+    return min(max(q, 0), levels)
+
+
+def dequantise(level: int, vmax: float, bits: int) -> float:
+    """Inverse of :func:`quantise`: the value of a level, in the units of ``vmax``."""
+    levels = (1 << bits) - 1
+    return level / levels * 2 * vmax - vmax

@@ -1,0 +1,228 @@
+"""The follower's receiver: camera image in, marker points and packet out.
+
+Stateful like a video decoder: after a screen is found, the next frame is searched first in a
+window around the last position (cheaper, and a look-alike elsewhere cannot take over), and
+the whole image only when that fails.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from oisac.errors import DecodeError, InputError
+from oisac.link.codec import decode_default, decode_paper
+from oisac.link.images import as_gray
+from oisac.link.layout import ScreenLayout
+from oisac.link.markers import find_candidates, find_screen, stripe_score
+from oisac.link.modulation import CellModem, FftModem
+from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.sensing.camera import CameraIntrinsics
+
+__all__ = ["Receiver", "RxResult", "RxStatus"]
+
+RxStatus = Literal["ok", "no_markers", "bad_packet"]
+
+_MIN_STRIPE_SCORE = 0.9
+_SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
+
+
+@dataclass(frozen=True)
+class RxResult:
+    """What the receiver got from one image.
+
+    Attributes:
+        status: ``ok``, ``no_markers`` or ``bad_packet``.
+        points: (4, 2) marker centres A, B, C, D in raw image pixels, or None.
+        packet: The accepted packet, or None.
+        reason: Why there is no packet (empty when ``ok``).
+        timings: Seconds spent per stage (``gray``, ``search``, ``match``, ``demodulate``,
+            ``decode``, ``total``).
+        tracked: The screen was found in the tracking window.
+        contrast: White-black spread of the data cells in grey levels (0 if not decoded).
+    """
+
+    status: RxStatus
+    points: np.ndarray | None
+    packet: Packet | None
+    reason: str = ""
+    timings: dict[str, float] = field(default_factory=dict)
+    tracked: bool = False
+    contrast: float = 0.0
+
+
+class Receiver:
+    """Decodes screen frames from camera images, one video stream per instance.
+
+    Args:
+        layout: Screen layout shared with the transmitter.
+        mode: ``paper`` or ``default``.
+        limits: Velocity range of the quantiser.
+        intrinsics: Camera model; when given, images must match its size and lens distortion
+            is undone. None accepts any image size and assumes no distortion.
+    """
+
+    def __init__(
+        self,
+        layout: ScreenLayout | None = None,
+        mode: Mode | str = Mode.DEFAULT,
+        limits: VelocityLimits | None = None,
+        intrinsics: CameraIntrinsics | None = None,
+    ) -> None:
+        self.layout = layout or ScreenLayout()
+        self.mode = Mode.parse(mode)
+        self.limits = limits or VelocityLimits()
+        self.intrinsics = intrinsics
+        self._cells = CellModem(self.layout.cells_x, self.layout.cells_y)
+        self._fft = FftModem()
+        self._sample_screen = self._sample_points()
+        self._last: np.ndarray | None = None
+        self._last_size = 0.0
+
+    def reset(self) -> None:
+        """Forget the tracked screen (next frame is searched in the whole image)."""
+        self._last = None
+
+    def _sample_points(self) -> np.ndarray:
+        lay = self.layout
+        x0, y0, x1, y1 = lay.data_rect_px
+        if self.mode is Mode.DEFAULT:
+            nx, ny = lay.cells_x, lay.cells_y
+        else:
+            nx = ny = self._fft.n
+        cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
+        cx = x0 + (np.arange(nx) + 0.5) * cw
+        cy = y0 + (np.arange(ny) + 0.5) * ch
+        # (ny, nx, 3, 3) sub-samples, flattened cell-major
+        gx = cx[None, :, None, None] + _SUB[None, None, None, :] * cw
+        gy = cy[:, None, None, None] + _SUB[None, None, :, None] * ch
+        gx, gy = np.broadcast_arrays(gx, gy)
+        return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+    def _warp(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        if self.intrinsics is not None and self.intrinsics.has_distortion:
+            return self.intrinsics.distort_points
+        return None
+
+    def receive(self, image: object) -> RxResult:
+        """Find the screen in ``image`` and decode its packet.
+
+        Args:
+            image: (H, W) grey or (H, W, 3) BGR camera image (see :func:`as_gray`).
+
+        Returns:
+            The result; ``points`` are set whenever the four markers were found.
+
+        Raises:
+            InputError: The image is not a usable array, or does not match the intrinsics.
+        """
+        t0 = time.perf_counter()
+        gray = as_gray(image)
+        if self.intrinsics is not None and gray.shape != (self.intrinsics.height, self.intrinsics.width):
+            raise InputError(
+                f"image is {gray.shape[1]}x{gray.shape[0]} px but the camera is "
+                f"{self.intrinsics.width}x{self.intrinsics.height}"
+            )
+        timings = {"gray": time.perf_counter() - t0}
+        quad, tracked = None, False
+        if self._last is not None:
+            quad = self._search(gray, self._window(self._last, gray.shape), timings)
+            tracked = quad is not None
+        if quad is None:
+            quad = self._search(gray, None, timings)
+        if quad is None:
+            self._last = None
+            timings["total"] = time.perf_counter() - t0
+            return RxResult("no_markers", None, None, "markers not found", timings)
+        points, homography = quad
+        self._last = points
+        result = self._decode(gray, points, homography, timings, tracked)
+        timings["total"] = time.perf_counter() - t0
+        return result
+
+    def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+        lo = last.min(axis=0)
+        hi = last.max(axis=0)
+        margin = 1.2 * self._last_size + 0.15 * float((hi - lo).max()) + 8
+        x0 = max(int(lo[0] - margin), 0)
+        y0 = max(int(lo[1] - margin), 0)
+        x1 = min(int(hi[0] + margin) + 1, shape[1])
+        y1 = min(int(hi[1] + margin) + 1, shape[0])
+        return x0, y0, x1, y1
+
+    def _search(
+        self, gray: np.ndarray, window: tuple[int, int, int, int] | None, timings: dict[str, float]
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        t = time.perf_counter()
+        if window is None:
+            x0, y0 = 0, 0
+            roi = gray
+            block = max(15, (gray.shape[1] // 20) | 1)
+        else:
+            x0, y0, x1, y1 = window
+            roi = gray[y0:y1, x0:x1]
+            if roi.shape[0] < 8 or roi.shape[1] < 8:
+                return None
+            block = max(15, int(0.8 * self._last_size) | 1)
+        cands = find_candidates(roi, block, (x0, y0))
+        timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
+        t = time.perf_counter()
+        try:
+            if len(cands) < 4:
+                return None
+            for quad in find_screen(gray, cands, self.layout, self._last)[:4]:
+                ideal = quad if self.intrinsics is None else self.intrinsics.undistort_points(quad)
+                h = cv2.getPerspectiveTransform(
+                    self.layout.marker_centres_px.astype(np.float32), ideal.astype(np.float32)
+                )
+                if stripe_score(gray, h, self.layout, self._warp()) >= _MIN_STRIPE_SCORE:
+                    sizes = [c.size for c in cands if np.abs(quad - c.centre).sum(axis=1).min() < 1e-9]
+                    self._last_size = float(np.mean(sizes))
+                    return quad, h
+            return None
+        finally:
+            timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+
+    def _decode(
+        self,
+        gray: np.ndarray,
+        points: np.ndarray,
+        homography: np.ndarray,
+        timings: dict[str, float],
+        tracked: bool,
+    ) -> RxResult:
+        t = time.perf_counter()
+        pts = cv2.perspectiveTransform(self._sample_screen.reshape(-1, 1, 2), homography).reshape(-1, 2)
+        warp = self._warp()
+        if warp is not None:
+            pts = warp(pts)
+        mx = pts[:, 0].astype(np.float32).reshape(1, -1)
+        my = pts[:, 1].astype(np.float32).reshape(1, -1)
+        values = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        cell_means = values.reshape(-1, 9).mean(axis=1, dtype=np.float64)
+        contrast = 0.0
+        try:
+            if self.mode is Mode.DEFAULT:
+                bits, confidence, contrast = self._cells.demodulate(cell_means)
+                timings["demodulate"] = time.perf_counter() - t
+                t = time.perf_counter()
+                if contrast < 10:
+                    raise DecodeError("no contrast in the data matrix")
+                packet = decode_default(bits, confidence, self.limits)
+            else:
+                grid = cell_means.reshape(self._fft.n, self._fft.n)
+                contrast = float(grid.max() - grid.min())
+                bits = self._fft.demodulate(grid)
+                timings["demodulate"] = time.perf_counter() - t
+                t = time.perf_counter()
+                packet = decode_paper(bits, self.limits)
+        except DecodeError as err:
+            timings["decode"] = time.perf_counter() - t
+            return RxResult("bad_packet", points, None, str(err), timings, tracked, contrast)
+        timings["decode"] = time.perf_counter() - t
+        return RxResult("ok", points, packet, "", timings, tracked, contrast)
