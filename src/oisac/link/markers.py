@@ -34,12 +34,37 @@ class MarkerCandidate:
     """A nested-square contour that may be one of the four markers.
 
     Attributes:
-        centre: (2,) sub-pixel centre in image pixels.
+        centre: (2,) centre in image pixels: the centroid of the innermost square (cheap,
+            good to about a pixel); :meth:`refined_centre` is the sub-pixel one.
         size: Square root of the outer contour's area, pixels.
+        contour: Outer contour in image pixels, (N, 1, 2) int32.
+        quad: (4, 2) approximate corners of the outer square, or None.
     """
 
     centre: np.ndarray
     size: float
+    contour: np.ndarray
+    quad: np.ndarray | None
+
+    def refined_centre(self) -> np.ndarray:
+        """Sub-pixel centre: the diagonals' intersection of the line-fitted outer square."""
+        if self.quad is not None:
+            fitted = _line_fit_centre(self.contour, self.quad)
+            if fitted is not None and np.hypot(*(fitted - self.centre)) < 0.2 * self.size:
+                return fitted
+        return self.centre
+
+
+def _cross(p: tuple[float, float, float], q: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0])
+
+
+def _meet(p: tuple[float, float, float], q: tuple[float, float, float]) -> tuple[float, float] | None:
+    """Intersection of two homogeneous lines (or the line through two homogeneous points)."""
+    x, y, w = _cross(p, q)
+    if abs(w) < 1e-12:
+        return None
+    return x / w, y / w
 
 
 def _line_fit_centre(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
@@ -59,21 +84,14 @@ def _line_fit_centre(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | N
         sel = (t > 0.15 * length) & (t < 0.85 * length) & (off < 0.15 * length + 1.0)
         if int(sel.sum()) < 2:
             return None
-        vx, vy, x0, y0 = cv2.fitLine(pts[sel].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
-        lines.append(np.cross([x0, y0, 1.0], [x0 + vx, y0 + vy, 1.0]))
-    refined = []
-    for k in range(4):
-        h = np.cross(lines[k - 1], lines[k])
-        if abs(h[2]) < 1e-12:
-            return None
-        refined.append(h[:2] / h[2])
-    c = np.cross(
-        np.cross([*refined[0], 1.0], [*refined[2], 1.0]),
-        np.cross([*refined[1], 1.0], [*refined[3], 1.0]),
-    )
-    if abs(c[2]) < 1e-12:
+        vx, vy, x0, y0 = (float(v) for v in cv2.fitLine(pts[sel].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel())
+        lines.append(_cross((x0, y0, 1.0), (x0 + vx, y0 + vy, 1.0)))
+    corner = [_meet(lines[k - 1], lines[k]) for k in range(4)]
+    if any(c is None for c in corner):
         return None
-    return np.asarray(c[:2] / c[2], dtype=np.float64)
+    h = [(c[0], c[1], 1.0) for c in corner if c is not None]
+    centre = _meet(_cross(h[0], h[2]), _cross(h[1], h[3]))
+    return None if centre is None else np.array(centre, dtype=np.float64)
 
 
 def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 0)) -> list[MarkerCandidate]:
@@ -115,14 +133,16 @@ def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 
         if m["m00"] <= 0:
             continue
         core_centre = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-        size = float(np.sqrt(area))
-        centre = core_centre
         quad = cv2.approxPolyDP(hull, 0.08 * cv2.arcLength(hull, True), True)
-        if len(quad) == 4:
-            fitted = _line_fit_centre(cnt, quad.reshape(4, 2).astype(np.float64))
-            if fitted is not None and np.hypot(*(fitted - core_centre)) < 0.2 * size:
-                centre = fitted
-        found.append(MarkerCandidate(centre=centre + np.asarray(offset, dtype=np.float64), size=size))
+        off = np.asarray(offset, dtype=np.float64)
+        found.append(
+            MarkerCandidate(
+                centre=core_centre + off,
+                size=float(np.sqrt(area)),
+                contour=cnt + np.asarray(offset, dtype=np.int32),
+                quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
+            )
+        )
     found.sort(key=lambda c: -c.size)
     return found[:_MAX_CANDIDATES]
 
@@ -182,22 +202,20 @@ def _pair_kinds(gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLa
     return kinds
 
 
-def _order_quad(pts: np.ndarray) -> np.ndarray | None:
-    """Order four points as A (top-left), B (top-right), C (bottom-left), D (bottom-right)."""
-    by_y = pts[np.argsort(pts[:, 1])]
-    top, bottom = by_y[:2], by_y[2:]
-    a, b = top[np.argsort(top[:, 0])]
-    c, d = bottom[np.argsort(bottom[:, 0])]
-    quad = np.array([a, b, c, d])
-    # convex, consistently wound A -> B -> D -> C
-    ring = quad[[0, 1, 3, 2]]
+def _order_quad(pts: np.ndarray) -> list[int] | None:
+    """Indices of four points in the order A (top-left), B (top-right), C, D; None if not convex."""
+    by_y = np.argsort(pts[:, 1], kind="stable")
+    top = sorted(by_y[:2].tolist(), key=lambda n: pts[n, 0])
+    bottom = sorted(by_y[2:].tolist(), key=lambda n: pts[n, 0])
+    order = [top[0], top[1], bottom[0], bottom[1]]
+    ring = pts[[order[0], order[1], order[3], order[2]]]
     cross = [
         float(np.cross(ring[(k + 1) % 4] - ring[k], ring[(k + 2) % 4] - ring[(k + 1) % 4]))
         for k in range(4)
     ]
     if not (all(c > 0 for c in cross) or all(c < 0 for c in cross)):
         return None
-    return quad
+    return order
 
 
 def stripe_score(gray: np.ndarray, screen_to_image: np.ndarray, layout: ScreenLayout, warp: object = None) -> float:
@@ -248,8 +266,8 @@ def find_screen(
     cands: list[MarkerCandidate],
     layout: ScreenLayout,
     previous: np.ndarray | None = None,
-) -> list[np.ndarray]:
-    """Quadruples of candidate centres with the stripe pattern of the screen's four edges.
+) -> list[tuple[MarkerCandidate, ...]]:
+    """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
     Args:
         gray: (H, W) uint8 full image.
@@ -258,26 +276,28 @@ def find_screen(
         previous: (4, 2) points of the last accepted screen, to rank candidates near it first.
 
     Returns:
-        (4, 2) arrays A, B, C, D, best first (nearest ``previous``, else largest).
+        Candidates ``(A, B, C, D)``, best first (nearest ``previous``, else largest).
     """
     kinds = _pair_kinds(gray, cands, layout)
     longs = [p for p, k in kinds.items() if k == layout.stripes_long]
     shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
-    quads: list[np.ndarray] = []
+    quads: list[tuple[MarkerCandidate, ...]] = []
     for (i, j), (k, m) in itertools.combinations(longs, 2):
-        if len({i, j, k, m}) < 4:
-            continue
         idx = [i, j, k, m]
-        pts = np.array([cands[n].centre for n in idx])
-        quad = _order_quad(pts)
-        if quad is None:
+        if len(set(idx)) < 4:
             continue
-        index_of = {tuple(cands[n].centre): n for n in idx}
-        a, b, c, d = (index_of[tuple(p)] for p in quad)
+        order = _order_quad(np.array([cands[n].centre for n in idx]))
+        if order is None:
+            continue
+        a, b, c, d = (idx[n] for n in order)
         if tuple(sorted((a, c))) in shorts and tuple(sorted((b, d))) in shorts:
-            quads.append(quad)
+            quads.append((cands[a], cands[b], cands[c], cands[d]))
+
+    def centres(q: tuple[MarkerCandidate, ...]) -> np.ndarray:
+        return np.array([c.centre for c in q])
+
     if previous is not None:
-        quads.sort(key=lambda q: float(np.abs(q - previous).sum()))
+        quads.sort(key=lambda q: float(np.abs(centres(q) - previous).sum()))
     else:
-        quads.sort(key=lambda q: -float(cv2.contourArea(q[[0, 1, 3, 2]].astype(np.float32))))
+        quads.sort(key=lambda q: -float(cv2.contourArea(centres(q)[[0, 1, 3, 2]].astype(np.float32))))
     return quads

@@ -19,7 +19,7 @@ from oisac.errors import DecodeError, InputError
 from oisac.link.codec import decode_default, decode_paper
 from oisac.link.images import as_gray
 from oisac.link.layout import ScreenLayout
-from oisac.link.markers import find_candidates, find_screen, stripe_score
+from oisac.link.markers import MarkerCandidate, find_candidates, find_screen, stripe_score
 from oisac.link.modulation import CellModem, FftModem
 from oisac.link.packet import Mode, Packet, VelocityLimits
 from oisac.sensing.camera import CameraIntrinsics
@@ -54,6 +54,21 @@ class RxResult:
     timings: dict[str, float] = field(default_factory=dict)
     tracked: bool = False
     contrast: float = 0.0
+
+
+def _nearest_quad(
+    cands: list[MarkerCandidate], last: np.ndarray, last_size: float
+) -> tuple[MarkerCandidate, ...] | None:
+    """The candidate nearest each last point, if every one is near and of a similar size."""
+    quad = []
+    for p in last:
+        best = min(cands, key=lambda c: float(np.hypot(*(c.centre - p))))
+        if np.hypot(*(best.centre - p)) > 1.5 * last_size or not 0.5 < best.size / last_size < 2:
+            return None
+        quad.append(best)
+    if len({id(c) for c in quad}) < 4:
+        return None
+    return tuple(quad)
 
 
 class Receiver:
@@ -175,18 +190,29 @@ class Receiver:
         try:
             if len(cands) < 4:
                 return None
-            for quad in find_screen(gray, cands, self.layout, self._last)[:4]:
-                ideal = quad if self.intrinsics is None else self.intrinsics.undistort_points(quad)
-                h = cv2.getPerspectiveTransform(
-                    self.layout.marker_centres_px.astype(np.float32), ideal.astype(np.float32)
-                )
-                if stripe_score(gray, h, self.layout, self._warp()) >= _MIN_STRIPE_SCORE:
-                    sizes = [c.size for c in cands if np.abs(quad - c.centre).sum(axis=1).min() < 1e-9]
-                    self._last_size = float(np.mean(sizes))
-                    return quad, h
+            quads = find_screen(gray, cands, self.layout, self._last) if window is None else []
+            if window is not None and self._last is not None:
+                near = _nearest_quad(cands, self._last, self._last_size)
+                quads = [near] if near is not None else []
+            for quad in quads[:4]:
+                coarse = np.array([c.centre for c in quad])
+                if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+                    continue
+                self._last_size = float(np.mean([c.size for c in quad]))
+                points = np.array([c.refined_centre() for c in quad])
+                return points, self._homography(points)
             return None
         finally:
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+
+    def _homography(self, points: np.ndarray) -> np.ndarray:
+        """Screen pixels -> ideal (undistorted) image pixels, from the four marker centres."""
+        ideal = points if self.intrinsics is None else self.intrinsics.undistort_points(points)
+        return np.asarray(
+            cv2.getPerspectiveTransform(
+                self.layout.marker_centres_px.astype(np.float32), ideal.astype(np.float32)
+            )
+        )
 
     def _decode(
         self,

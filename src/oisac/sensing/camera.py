@@ -108,9 +108,9 @@ class CameraIntrinsics:
         return self._distort_normalized((src - [self.cx, self.cy]) / [self.fx, self.fy])
 
     def project(self, pts_cam: npt.ArrayLike) -> FloatArray:
-        """Project (N, 3) optical-frame points (z forward, x right, y down, m) to raw image px.
+        """Project (N, 3) optical-frame points (z forward, x right, y down; m) to (N, 2) raw px.
 
-        Returns (N, 2) float64 px, including lens distortion.
+        The result is float64 and includes lens distortion.
 
         Raises:
             InputError: If ``pts_cam`` is not a finite real (N, 3) array or any z <= 0.
@@ -144,12 +144,15 @@ def _finite(value: Any, name: str, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise InputError(f"{name} must be a real number, got {value!r}")
     if not math.isfinite(value) or (positive and value <= 0):
-        raise InputError(f"{name} must be {'positive and ' * positive}finite, got {value!r}")
+        raise InputError(f"{name} must be {'positive and ' * positive}finite, got {float(value)}")
     return float(value)
 
 
 def _points(pts: npt.ArrayLike, ncols: int, name: str) -> FloatArray:
-    arr = np.asarray(pts)
+    try:
+        arr = np.asarray(pts)
+    except (TypeError, ValueError):  # e.g. ragged nested lists
+        raise InputError(f"{name} must be a rectangular numeric array") from None
     if arr.dtype.kind not in "iuf":
         raise InputError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != ncols:
@@ -178,9 +181,9 @@ def _read(path: str | os.PathLike[str]) -> dict[str, Any]:
             data = _fs_to_py(fs.root()) if fs.isOpened() else None
         else:
             data = yaml.safe_load(text)
-    # cv2 reports some parse failures as SystemError rather than cv2.error.
+    # cv2 reports some parse failures as a SystemError wrapping the cv2.error.
     except (OSError, UnicodeDecodeError, yaml.YAMLError, cv2.error, SystemError) as exc:
-        raise ConfigError(f"{path}: cannot read camera info: {exc}") from None
+        raise ConfigError(f"{path}: cannot read camera info: {exc.__cause__ or exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of camera info fields")
     return data
@@ -239,9 +242,8 @@ def load_camera_info(path: str | os.PathLike[str]) -> CameraIntrinsics:
     raw = _get(data, path, "distortion_coefficients", "dist_coeffs", "distCoeffs", required=False)
     dist = () if raw is None else tuple(_matrix(raw, path, "distortion_coefficients").flat)
     model = _get(data, path, "distortion_model", required=False)
-    if model is None:
+    if not model:  # absent or "" (uncalibrated): infer from the coefficient count
         model = "rational_polynomial" if len(dist) == 8 else "plumb_bob"
-    model = "equidistant" if model == "fisheye" else model  # alias used by some drivers
     try:
         return CameraIntrinsics(size[0], size[1], k[0, 0], k[1, 1], k[0, 2], k[1, 2], dist, model)
     except InputError as exc:
