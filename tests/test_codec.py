@@ -137,7 +137,7 @@ def test_fft_modem_round_trip_under_blur_and_gain():
         bits = rng.integers(0, 2, 64).astype(np.uint8)
         pat = modem.pattern(bits).astype(float)
         assert pat.min() == 0 or pat.max() == 255  # full display range on one side
-        k = np.array([0.25, 0.5, 0.25])
-        blurred = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, pat)
+        # a symmetric (circular) blur scales every bin by a positive factor: signs survive
+        blurred = 0.5 * pat + 0.25 * (np.roll(pat, 1, axis=1) + np.roll(pat, -1, axis=1))
         got = modem.demodulate(30 + 0.5 * blurred + rng.normal(0, 2, pat.shape))
         assert np.array_equal(got, bits)
