@@ -6,9 +6,7 @@ import pytest
 from oisac.errors import ConfigError, InputError
 from oisac.sensing.camera import CameraIntrinsics, load_camera_info, save_camera_info
 
-PLUMB_BOB = CameraIntrinsics(
-    640, 480, 610.5, 612.25, 318.4, 243.1, dist=(-0.3, 0.1, 1e-3, -1e-3, 0.0)
-)
+PLUMB_BOB = CameraIntrinsics(640, 480, 610.5, 612.25, 318.4, 243.1, dist=(-0.3, 0.1, 1e-3, -1e-3, 0.0))
 RATIONAL = CameraIntrinsics(
     1280,
     720,
@@ -164,9 +162,7 @@ def test_opencv_aliases_xml(tmp_path) -> None:
 def test_yaml_11_exponent_strings_are_numbers(tmp_path) -> None:
     # PyYAML reads "1e-3" (no dot) as a string; camera_info_manager can write such values.
     path = tmp_path / "cam.yaml"
-    path.write_text(
-        CAMERA_CALIBRATION_YAML.replace("-0.001035", "-1e-3").replace("0.001426", "1.5E-3")
-    )
+    path.write_text(CAMERA_CALIBRATION_YAML.replace("-0.001035", "-1e-3").replace("0.001426", "1.5E-3"))
     assert load_camera_info(path).dist[2:4] == (1.5e-3, -1e-3)
 
 
@@ -196,12 +192,8 @@ def test_undistort_matches_closed_form_radial() -> None:
 def test_project_zero_distortion_is_pinhole() -> None:
     cam = CameraIntrinsics(640, 480, 510.0, 505.0, 321.0, 239.0)
     rng = np.random.default_rng(0)
-    pts = np.column_stack(
-        [rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50), rng.uniform(0.5, 10, 50)]
-    )
-    expected = np.column_stack(
-        [510.0 * pts[:, 0] / pts[:, 2] + 321.0, 505.0 * pts[:, 1] / pts[:, 2] + 239.0]
-    )
+    pts = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50), rng.uniform(0.5, 10, 50)])
+    expected = np.column_stack([510.0 * pts[:, 0] / pts[:, 2] + 321.0, 505.0 * pts[:, 1] / pts[:, 2] + 239.0])
     np.testing.assert_allclose(cam.project(pts), expected, rtol=0, atol=1e-9)
     np.testing.assert_allclose(cam.project([[0.0, 0.0, 3.0]]), [[321.0, 239.0]])
 
@@ -235,9 +227,7 @@ def test_default_and_matrix() -> None:
     assert PLUMB_BOB.has_distortion
     assert not CameraIntrinsics(64, 48, 50.0, 50.0, 32.0, 24.0, dist=(0.0,) * 5).has_distortion
     # A fisheye lens with zero coefficients is still not a pinhole.
-    assert CameraIntrinsics(
-        64, 48, 50.0, 50.0, 32.0, 24.0, distortion_model="equidistant"
-    ).has_distortion
+    assert CameraIntrinsics(64, 48, 50.0, 50.0, 32.0, 24.0, distortion_model="equidistant").has_distortion
 
 
 # --- bad files -------------------------------------------------------------------------------
@@ -333,8 +323,7 @@ def test_bad_ros_fields(tmp_path, text: str, field: str) -> None:
 
 def test_opencv_2x2_matrix_and_text(tmp_path) -> None:
     bad_size = OPENCV_SAMPLE_YAML.replace(
-        "rows: 3\n   cols: 3\n   dt: d\n"
-        "   data: [ 9.0e+02, 0., 6.4e+02, 0., 9.0e+02, 3.6e+02, 0., 0., 1. ]",
+        "rows: 3\n   cols: 3\n   dt: d\n   data: [ 9.0e+02, 0., 6.4e+02, 0., 9.0e+02, 3.6e+02, 0., 0., 1. ]",
         "rows: 2\n   cols: 2\n   dt: d\n   data: [ 9.0e+02, 0., 0., 9.0e+02 ]",
     )
     assert bad_size != OPENCV_SAMPLE_YAML

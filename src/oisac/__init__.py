@@ -1,1 +1,37 @@
-"""oisac: optical integrated sensing and communication for cooperative mobile robots."""
+"""oisac: optical integrated sensing and communication for cooperative mobile robots.
+
+The leader's screen (:class:`FrameRenderer`) shows its velocity between four feature markers;
+the follower's :class:`Receiver` finds the markers and decodes the packet from camera images.
+:class:`CameraModel` renders what a camera sees of the screen, for testing without hardware.
+"""
+
+from oisac.errors import ConfigError, InputError, OisacError
+from oisac.link.layout import ScreenLayout
+from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.link.receiver import Receiver, RxResult
+from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.camera import CameraIntrinsics, load_camera_info
+from oisac.sensing.geometry import Mount, RelativePose
+from oisac.sim.camera_model import CameraEffects, CameraFrame, CameraModel
+
+__all__ = [
+    "CameraEffects",
+    "CameraFrame",
+    "CameraIntrinsics",
+    "CameraModel",
+    "ConfigError",
+    "FrameRenderer",
+    "InputError",
+    "Mode",
+    "Mount",
+    "OisacError",
+    "Packet",
+    "Receiver",
+    "RelativePose",
+    "RxResult",
+    "ScreenLayout",
+    "VelocityLimits",
+    "load_camera_info",
+]
+
+__version__ = "0.1.0"

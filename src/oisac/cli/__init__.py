@@ -1,0 +1,1 @@
+"""The oisac command line."""

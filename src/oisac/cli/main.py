@@ -104,13 +104,35 @@ def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO =
         image = cv2.imread(str(path), cv2.IMREAD_COLOR) if os.path.isfile(path) else None
         if image is None:
             why = "no such file" if not os.path.exists(path) else "not a readable image"
-            print(json.dumps({"file": str(path), "status": "error", "message": why, "points": None, "packet": None}), file=out)
+            print(
+                json.dumps(
+                    {
+                        "file": str(path),
+                        "status": "error",
+                        "message": why,
+                        "points": None,
+                        "packet": None,
+                    }
+                ),
+                file=out,
+            )
             code = 1
             continue
         try:
             result = receiver.receive(image)
         except OisacError as err:
-            print(json.dumps({"file": str(path), "status": "error", "message": str(err), "points": None, "packet": None}), file=out)
+            print(
+                json.dumps(
+                    {
+                        "file": str(path),
+                        "status": "error",
+                        "message": str(err),
+                        "points": None,
+                        "packet": None,
+                    }
+                ),
+                file=out,
+            )
             code = 1
             continue
         print(json.dumps(_result_record(str(path), result)), file=out)
@@ -143,7 +165,13 @@ def link_bench(
     with tqdm(total=total, unit="frame", desc="link-bench", file=sys.stderr) as bar:
         try:
             points = lb.run_link_bench(
-                frames, dist, ang, seed=seed, workers=workers, json_path=json_path, progress=bar.update
+                frames,
+                dist,
+                ang,
+                seed=seed,
+                workers=workers,
+                json_path=json_path,
+                progress=bar.update,
             )
         except KeyboardInterrupt:
             print(f"interrupted; finished points are in {json_path}", file=sys.stderr)
@@ -167,15 +195,20 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO = sys.
         renderer = FrameRenderer(mode=mode)
         sent = Packet(v=0.25, omega=-0.05, seq=42 if mode == "default" else None)
         screen = renderer.render(sent)
-        shot = CameraModel(rng).capture(screen, RelativePose.from_screen_distance(1.2, math.radians(20)), CameraEffects())
+        shot = CameraModel(rng).capture(
+            screen, RelativePose.from_screen_distance(1.2, math.radians(20)), CameraEffects()
+        )
         cv2.imwrite(str(out_dir / f"demo_{mode}_screen.png"), screen)
         cv2.imwrite(str(out_dir / f"demo_{mode}_camera.png"), shot.image)
         result = Receiver(mode=mode).receive(shot.image)
         err = None if result.points is None else float(np.abs(result.points - shot.points).max())
         got = None if result.packet is None else result.packet.as_dict()
-        print(f"[{mode}] sent {sent.as_dict()} at 1.2 m, 20 deg -> {result.status} {got}; "
-              f"point error {err if err is None else round(err, 3)} px; "
-              f"{result.timings['total'] * 1e3:.2f} ms", file=out)
+        print(
+            f"[{mode}] sent {sent.as_dict()} at 1.2 m, 20 deg -> {result.status} {got}; "
+            f"point error {err if err is None else round(err, 3)} px; "
+            f"{result.timings['total'] * 1e3:.2f} ms",
+            file=out,
+        )
     return link_bench(frames, out_dir, seed, workers, out=out)
 
 

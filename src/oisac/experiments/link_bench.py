@@ -173,7 +173,13 @@ def _tasks(
 
 def _point_seed(seed: int, task: tuple[str, str, float, float]) -> list[int]:
     table, mode, d, a = task
-    return [seed, 0 if table == "distance" else 1, 0 if mode == "paper" else 1, round(d * 1000), round(a * 1000)]
+    return [
+        seed,
+        0 if table == "distance" else 1,
+        0 if mode == "paper" else 1,
+        round(d * 1000),
+        round(a * 1000),
+    ]
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -303,9 +309,18 @@ def plot_link_bench(points: Sequence[LinkPoint], path: Path) -> None:
     ):
         ax.plot(list(ref), list(ref.values()), "k:o", label="paper (measured)", ms=4)
         for mode, style in (("paper", "s-"), ("default", "o-")):
-            rows = sorted((p for p in points if p.table == table and p.mode == mode), key=lambda p: getattr(p, key))
+            rows = sorted(
+                (p for p in points if p.table == table and p.mode == mode),
+                key=lambda p: getattr(p, key),
+            )
             if rows:
-                ax.plot([getattr(p, key) for p in rows], [p.plr for p in rows], style, label=f"oisac {mode} mode", ms=4)
+                ax.plot(
+                    [getattr(p, key) for p in rows],
+                    [p.plr for p in rows],
+                    style,
+                    label=f"oisac {mode} mode",
+                    ms=4,
+                )
         ax.set_yscale("symlog", linthresh=1e-3)
         ax.set_ylim(0, 1.05)
         ax.set_xlabel(label)

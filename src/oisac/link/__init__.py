@@ -1,0 +1,1 @@
+"""The screen-camera link: frame layout, coding, modulation, rendering, marker search, receiver."""

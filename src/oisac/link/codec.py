@@ -73,9 +73,7 @@ def encode_default(packet: Packet, limits: VelocityLimits) -> np.ndarray:
     return np.unpackbits(np.frombuffer(coded, dtype=np.uint8))
 
 
-def decode_default(
-    bits: np.ndarray, byte_confidence: np.ndarray | None, limits: VelocityLimits
-) -> Packet:
+def decode_default(bits: np.ndarray, byte_confidence: np.ndarray | None, limits: VelocityLimits) -> Packet:
     """Decode 96 coded bits; on failure retry with the least confident bytes erased.
 
     Args:

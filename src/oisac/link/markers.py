@@ -12,7 +12,9 @@ whose sides are line fits to the contour, is the projection of the marker's cent
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -46,12 +48,27 @@ class MarkerCandidate:
     contour: np.ndarray
     quad: np.ndarray | None
 
-    def refined_centre(self) -> np.ndarray:
-        """Sub-pixel centre: the diagonals' intersection of the line-fitted outer square."""
-        if self.quad is not None:
-            fitted = _line_fit_centre(self.contour, self.quad)
-            if fitted is not None and np.hypot(*(fitted - self.centre)) < 0.2 * self.size:
-                return fitted
+    def refined_centre(self, gray: np.ndarray, modules: int) -> np.ndarray:
+        """Sub-pixel centre: the diagonals' intersection of the outer square.
+
+        The square's sides are first line fits to the contour, then line fits to the grey-level
+        edge (the half-way crossing between the white ring and the dark outside, found on
+        profiles across each side), which does not depend on the binarisation threshold.
+
+        Args:
+            gray: (H, W) uint8 full image.
+            modules: Marker side in modules (the outer ring is one module wide).
+        """
+        if self.quad is None:
+            return self.centre
+        corners = _line_fit_corners(self.contour, self.quad)
+        if corners is None:
+            return self.centre
+        edged = _edge_fit_corners(gray, corners, self.size / modules)
+        for c in (edged, corners):
+            centre = None if c is None else _diagonal_centre(c)
+            if centre is not None and np.hypot(*(centre - self.centre)) < 0.2 * self.size:
+                return centre
         return self.centre
 
 
@@ -67,8 +84,29 @@ def _meet(p: tuple[float, float, float], q: tuple[float, float, float]) -> tuple
     return x / w, y / w
 
 
-def _line_fit_centre(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
-    """Centre of a projected square from line fits to its four sides."""
+def _line(points: np.ndarray) -> tuple[float, float, float]:
+    fit = cv2.fitLine(points.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+    vx, vy, x0, y0 = (float(v) for v in fit)
+    return _cross((x0, y0, 1.0), (x0 + vx, y0 + vy, 1.0))
+
+
+def _corners_of(lines: list[tuple[float, float, float]]) -> np.ndarray | None:
+    """Corner k is where side k-1 meets side k."""
+    corners = [_meet(lines[k - 1], lines[k]) for k in range(4)]
+    if any(c is None for c in corners):
+        return None
+    return np.array(corners, dtype=np.float64)
+
+
+def _diagonal_centre(corners: np.ndarray) -> np.ndarray | None:
+    """Intersection of the diagonals of a quadrilateral given in ring order."""
+    h = [(float(x), float(y), 1.0) for x, y in corners]
+    centre = _meet(_cross(h[0], h[2]), _cross(h[1], h[3]))
+    return None if centre is None else np.array(centre, dtype=np.float64)
+
+
+def _line_fit_corners(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
+    """Corners of a projected square from line fits to the contour points of its sides."""
     pts = contour.reshape(-1, 2).astype(np.float64)
     lines = []
     for k in range(4):
@@ -84,14 +122,48 @@ def _line_fit_centre(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | N
         sel = (t > 0.15 * length) & (t < 0.85 * length) & (off < 0.15 * length + 1.0)
         if int(sel.sum()) < 2:
             return None
-        vx, vy, x0, y0 = (float(v) for v in cv2.fitLine(pts[sel].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel())
-        lines.append(_cross((x0, y0, 1.0), (x0 + vx, y0 + vy, 1.0)))
-    corner = [_meet(lines[k - 1], lines[k]) for k in range(4)]
-    if any(c is None for c in corner):
-        return None
-    h = [(c[0], c[1], 1.0) for c in corner if c is not None]
-    centre = _meet(_cross(h[0], h[2]), _cross(h[1], h[3]))
-    return None if centre is None else np.array(centre, dtype=np.float64)
+        lines.append(_line(pts[sel]))
+    return _corners_of(lines)
+
+
+_EDGE_T = np.linspace(0.2, 0.8, 9)
+_EDGE_S = np.linspace(-0.8, 0.8, 17)  # across a side, in modules, positive outwards
+
+
+def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, module: float) -> np.ndarray | None:
+    """Refit the four sides to the grey-level edge between the white ring and the outside."""
+    # corners are in ring order; side k joins corner k to corner k+1
+    p = np.roll(corners, 1, axis=0)
+    q = corners
+    d = q - p
+    normal = np.stack([d[:, 1], -d[:, 0]], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    flip = np.einsum("ij,ij->i", normal, 0.5 * (p + q) - corners.mean(axis=0)) < 0
+    normal[flip] *= -1
+    base = p[:, None, :] + _EDGE_T[None, :, None] * d[:, None, :]  # (4, T, 2)
+    offs = _EDGE_S * module
+    pts = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
+    values = _sample(gray, pts.reshape(-1, 2)).reshape(4, _EDGE_T.size, _EDGE_S.size)
+    inner = _EDGE_S <= 0
+    lines = []
+    for k in range(4):
+        edge_pts = []
+        for m in range(_EDGE_T.size):
+            prof = values[k, m]
+            start = int(np.argmax(np.where(inner, prof, -1.0)))  # brightest point inside
+            low = float(prof[start:].min())
+            level = 0.5 * (float(prof[start]) + low)
+            if prof[start] - low < 20:
+                continue
+            j = start + int(np.nonzero(prof[start:] < level)[0][0])
+            a, b = float(prof[j - 1]), float(prof[j])
+            s = offs[j - 1] + (a - level) / (a - b) * (offs[j] - offs[j - 1])
+            edge_pts.append(base[k, m] + s * normal[k])
+        if len(edge_pts) < 3:
+            return None
+        lines.append(_line(np.array(edge_pts)))
+    # lines[k] is the side ending at corner k, so corner k is where lines[k] meets lines[k+1]
+    return _corners_of(lines[1:] + lines[:1])
 
 
 def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 0)) -> list[MarkerCandidate]:
@@ -147,7 +219,7 @@ def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 
     return found[:_MAX_CANDIDATES]
 
 
-def _largest_child(contours: tuple[np.ndarray, ...], hier: np.ndarray, first: int) -> tuple[int, float]:
+def _largest_child(contours: Sequence[Any], hier: np.ndarray, first: int) -> tuple[int, float]:
     best, best_area = -1, 0.0
     k = first
     while k >= 0:
@@ -180,7 +252,9 @@ def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return out.ravel().astype(np.float64)
 
 
-def _pair_kinds(gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLayout) -> dict[tuple[int, int], int]:
+def _pair_kinds(
+    gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLayout
+) -> dict[tuple[int, int], int]:
     """Stripe count (long or short edge) seen between candidate pairs that show one."""
     expected = {
         4 + (layout.stripes_long + 1) // 2: layout.stripes_long,
@@ -210,15 +284,16 @@ def _order_quad(pts: np.ndarray) -> list[int] | None:
     order = [top[0], top[1], bottom[0], bottom[1]]
     ring = pts[[order[0], order[1], order[3], order[2]]]
     cross = [
-        float(np.cross(ring[(k + 1) % 4] - ring[k], ring[(k + 2) % 4] - ring[(k + 1) % 4]))
-        for k in range(4)
+        float(np.cross(ring[(k + 1) % 4] - ring[k], ring[(k + 2) % 4] - ring[(k + 1) % 4])) for k in range(4)
     ]
     if not (all(c > 0 for c in cross) or all(c < 0 for c in cross)):
         return None
     return order
 
 
-def stripe_score(gray: np.ndarray, screen_to_image: np.ndarray, layout: ScreenLayout, warp: object = None) -> float:
+def stripe_score(
+    gray: np.ndarray, screen_to_image: np.ndarray, layout: ScreenLayout, warp: object = None
+) -> float:
     """Fraction of stripe/gap neighbours whose brightness order matches the layout.
 
     Args:

@@ -103,12 +103,7 @@ class FftModem:
         if n_bits % 2:
             raise InputError("FftModem: n_bits must be even")
         half = n // 2
-        bins = [
-            (kx, ky)
-            for ky in range(0, half)
-            for kx in range(-half + 1, half)
-            if ky > 0 or kx > 0
-        ]
+        bins = [(kx, ky) for ky in range(0, half) for kx in range(-half + 1, half) if ky > 0 or kx > 0]
         bins.sort(key=lambda k: (k[0] ** 2 + k[1] ** 2, k[1], k[0]))
         if len(bins) < n_bits // 2:
             raise InputError("FftModem: matrix too small for the number of bits")

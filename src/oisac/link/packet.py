@@ -71,7 +71,10 @@ class Packet:
 
     def check(self, limits: VelocityLimits, mode: Mode) -> None:
         """Raise InputError unless the packet can be sent in ``mode`` within ``limits``."""
-        for name, value, vmax in (("v", self.v, limits.v_max), ("omega", self.omega, limits.omega_max)):
+        for name, value, vmax in (
+            ("v", self.v, limits.v_max),
+            ("omega", self.omega, limits.omega_max),
+        ):
             if not (isinstance(value, int | float) and math.isfinite(value)):
                 raise InputError(f"packet {name} must be a finite number, got {value!r}")
             if abs(value) > vmax * (1 + 1e-9):

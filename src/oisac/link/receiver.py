@@ -138,7 +138,10 @@ class Receiver:
         """
         t0 = time.perf_counter()
         gray = as_gray(image)
-        if self.intrinsics is not None and gray.shape != (self.intrinsics.height, self.intrinsics.width):
+        if self.intrinsics is not None and gray.shape != (
+            self.intrinsics.height,
+            self.intrinsics.width,
+        ):
             raise InputError(
                 f"image is {gray.shape[1]}x{gray.shape[0]} px but the camera is "
                 f"{self.intrinsics.width}x{self.intrinsics.height}"
@@ -196,10 +199,13 @@ class Receiver:
                 quads = [near] if near is not None else []
             for quad in quads[:4]:
                 coarse = np.array([c.centre for c in quad])
-                if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+                if (
+                    stripe_score(gray, self._homography(coarse), self.layout, self._warp())
+                    < _MIN_STRIPE_SCORE
+                ):
                     continue
                 self._last_size = float(np.mean([c.size for c in quad]))
-                points = np.array([c.refined_centre() for c in quad])
+                points = np.array([c.refined_centre(gray, self.layout.marker_modules) for c in quad])
                 return points, self._homography(points)
             return None
         finally:

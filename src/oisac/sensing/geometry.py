@@ -60,7 +60,9 @@ class RelativePose:
         return np.array([self.x, self.y, self.gamma], dtype=np.float64)
 
     @classmethod
-    def from_screen_distance(cls, distance: float, gamma: float = 0.0, mount: Mount | None = None) -> RelativePose:
+    def from_screen_distance(
+        cls, distance: float, gamma: float = 0.0, mount: Mount | None = None
+    ) -> RelativePose:
         """Pose with the screen centre O on the optical axis at ``distance`` (SPEC's "distance").
 
         Args:

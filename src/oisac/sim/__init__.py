@@ -1,0 +1,1 @@
+"""Simulation: the camera model and its backgrounds."""

@@ -1,0 +1,613 @@
+"""Simulated follower camera: what the camera sees of the leader's screen.
+
+Coordinates:
+
+* Screen pixels are as in :class:`~oisac.link.layout.ScreenLayout`: origin at the top-left
+  *corner* of the panel, x right, y down (so pixel ``(i, j)`` covers ``[j, j+1) x [i, i+1)``).
+* Camera pixels are as in OpenCV: origin at the *centre* of the top-left pixel, x right, y down.
+  "Ideal" pixels are pinhole pixels before lens distortion; "raw" pixels are what the sensor
+  records. Without distortion the two are the same.
+* Camera-frame points are in the optical frame (z forward, x right, y down), metres.
+* Grey levels are 0..255.
+
+The model is a pinhole camera looking at a flat LCD panel: the screen frame is warped into the
+image with the plane's homography, passed through the panel's response (black and white level,
+gamma, contrast and gamma shift with viewing angle, a mild colour cast), composited with a dark
+bezel over a background, lens-distorted, blurred (defocus and linear motion), given sensor noise
+and JPEG-compressed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from oisac.errors import InputError
+from oisac.link.layout import ScreenLayout
+from oisac.sensing.camera import CameraIntrinsics
+from oisac.sensing.geometry import Mount, RelativePose, screen_points_camera, viewing_angle
+from oisac.sim.backgrounds import BackgroundBank
+
+__all__ = ["CameraEffects", "CameraFrame", "CameraModel"]
+
+FloatArray = npt.NDArray[np.float64]
+ByteArray = npt.NDArray[np.uint8]
+
+#: Screen points closer than this to the camera plane are clipped away, metres.
+_Z_NEAR = 0.01
+#: Margin of the precomputed noise bank, px (the per-frame slice is shifted by up to this).
+_NOISE_MARGIN = 64
+#: Grid stride used to find the raw pixels that a distorted panel covers, px.
+_GRID = 8
+
+
+def _real(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InputError(f"CameraEffects.{name} must be a real number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise InputError(f"CameraEffects.{name} must be finite, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class CameraEffects:
+    """Optical, display and sensor effects of one capture.
+
+    Attributes:
+        defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10].
+        motion_blur_px: Length of a linear motion blur, camera px, in [0, 50].
+        motion_blur_angle: Image-plane direction of the motion blur, rad (0 = along +x).
+        noise_sigma: Sensor noise std at mid-grey, grey levels, in [0, 50]. The variance grows
+            linearly with the signal (shot noise): ``sigma**2 * (0.5 + I/256)``.
+        jpeg_quality: JPEG quality in [1, 100], or None for no JPEG round trip.
+        black_level: Grey level the camera records for screen black at normal view, [0, 254].
+        white_level: Grey level for screen white at normal view, (black_level, 255].
+        display_gamma: Screen response exponent at normal view, in [0.2, 5].
+        oblique: Whether contrast falls and gamma rises with the viewing angle (LCD).
+        bezel_m: Width of the dark bezel around the panel, metres, in [0, 0.2].
+    """
+
+    defocus_sigma_px: float = 0.5
+    motion_blur_px: float = 0.0
+    motion_blur_angle: float = 0.0
+    noise_sigma: float = 2.0
+    jpeg_quality: int | None = 90
+    black_level: float = 25.0
+    white_level: float = 230.0
+    display_gamma: float = 1.0
+    oblique: bool = True
+    bezel_m: float = 0.008
+
+    def __post_init__(self) -> None:
+        ranges = {
+            "defocus_sigma_px": (0.0, 10.0),
+            "motion_blur_px": (0.0, 50.0),
+            "motion_blur_angle": (-math.inf, math.inf),
+            "noise_sigma": (0.0, 50.0),
+            "black_level": (0.0, 254.0),
+            "white_level": (1.0, 255.0),
+            "display_gamma": (0.2, 5.0),
+            "bezel_m": (0.0, 0.2),
+        }
+        for name, (lo, hi) in ranges.items():
+            value = _real(getattr(self, name), name)
+            if not lo <= value <= hi:
+                raise InputError(f"CameraEffects.{name} must be in [{lo}, {hi}], got {value}")
+            object.__setattr__(self, name, value)
+        if self.white_level <= self.black_level:
+            raise InputError(
+                f"CameraEffects.white_level must be in (black_level={self.black_level}, 255], "
+                f"got {self.white_level}"
+            )
+        q = self.jpeg_quality
+        if q is not None:
+            if isinstance(q, bool) or not isinstance(q, int | np.integer) or not 1 <= q <= 100:
+                raise InputError(f"CameraEffects.jpeg_quality must be None or in [1, 100], got {q!r}")
+            object.__setattr__(self, "jpeg_quality", int(q))
+        if not isinstance(self.oblique, bool | np.bool_):
+            raise InputError(f"CameraEffects.oblique must be a bool, got {self.oblique!r}")
+        object.__setattr__(self, "oblique", bool(self.oblique))
+
+    @classmethod
+    def randomised(cls, rng: np.random.Generator) -> CameraEffects:
+        """Effects drawn at random over a plausible range.
+
+        Defocus U(0.3, 1.1) px, motion blur U(0, 3) px at a uniform angle, noise U(1, 4),
+        JPEG quality 70..95, black level U(15, 40), white level U(190, 245); the rest default.
+
+        Args:
+            rng: Source of every random choice.
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        return cls(
+            defocus_sigma_px=float(rng.uniform(0.3, 1.1)),
+            motion_blur_px=float(rng.uniform(0.0, 3.0)),
+            motion_blur_angle=float(rng.uniform(0.0, math.pi)),
+            noise_sigma=float(rng.uniform(1.0, 4.0)),
+            jpeg_quality=int(rng.integers(70, 96)),
+            black_level=float(rng.uniform(15.0, 40.0)),
+            white_level=float(rng.uniform(190.0, 245.0)),
+        )
+
+    def response(self, theta: float) -> FloatArray:
+        """Grey level the camera records for each screen value, before colour cast and noise.
+
+        With ``oblique``, the white-black contrast shrinks by ``cos(theta)**0.5`` (0.71 at
+        60 deg), a quarter of the lost contrast lifts the black level (backlight leakage), and
+        the exponent grows to ``display_gamma * (1 + 0.6 * sin(theta)**2)``.
+
+        Args:
+            theta: Viewing angle between the screen normal and the line to the camera, rad.
+
+        Returns:
+            (256,) float64 grey levels for screen values 0..255.
+        """
+        black, span, gamma = self.black_level, self.white_level - self.black_level, self.display_gamma
+        if self.oblique:
+            t = min(abs(float(theta)), math.pi / 2)
+            k = math.cos(t) ** 0.5
+            black += 0.25 * (1.0 - k) * span
+            span *= k
+            gamma *= 1.0 + 0.6 * math.sin(t) ** 2
+        x = np.arange(256, dtype=np.float64) / 255.0
+        return black + span * x**gamma
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One simulated camera image with its ground truth.
+
+    Attributes:
+        image: (H, W, 3) uint8 BGR camera image.
+        points: (4, 2) float64 true raw pixel positions (with lens distortion) of the marker
+            centres A, B, C, D; NaN for a marker behind the camera.
+        screen_in_view: The panel's front faces the camera and all four panel corners are in
+            front of the camera and inside the image.
+        homography: 3x3 float64 map from screen pixels to ideal camera pixels.
+    """
+
+    image: ByteArray
+    points: FloatArray
+    screen_in_view: bool
+    homography: FloatArray
+
+
+def _translation(dx: float, dy: float) -> FloatArray:
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def _clip_near(poly: FloatArray) -> FloatArray:
+    """Clip a 3-D polygon (N, 3) to z >= _Z_NEAR (Sutherland-Hodgman, one plane)."""
+    out: list[FloatArray] = []
+    n = len(poly)
+    for i in range(n):
+        p, q = poly[i], poly[(i + 1) % n]
+        p_in, q_in = p[2] >= _Z_NEAR, q[2] >= _Z_NEAR
+        if p_in:
+            out.append(p)
+        if p_in != q_in:
+            t = (_Z_NEAR - p[2]) / (q[2] - p[2])
+            out.append(p + t * (q - p))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def _gaussian_1d(sigma: float) -> FloatArray:
+    radius = max(1, math.ceil(3.0 * sigma))
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    return g / g.sum()
+
+
+def _line_kernel(length: float, angle: float) -> FloatArray:
+    """Normalised kernel of a line segment of ``length`` px at ``angle``, bilinearly splatted.
+
+    Nearly axis-aligned lines (off-axis extent < 0.1 px) are snapped to one row or column.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    hx, hy = 0.5 * length * c, 0.5 * length * s
+    if abs(hy) < 0.1:
+        hx, hy = math.copysign(0.5 * length, hx if hx != 0 else 1.0), 0.0
+    elif abs(hx) < 0.1:
+        hx, hy = 0.0, math.copysign(0.5 * length, hy)
+    rx, ry = math.ceil(abs(hx) - 1e-9), math.ceil(abs(hy) - 1e-9)
+    kernel = np.zeros((2 * ry + 1, 2 * rx + 1), dtype=np.float64)
+    n = max(2, math.ceil(4 * length) + 1)
+    for t in np.linspace(-1.0, 1.0, n):
+        x, y = t * hx + rx, t * hy + ry
+        x0, y0 = math.floor(x), math.floor(y)
+        fx, fy = x - x0, y - y0
+        for dy, wy in ((0, 1.0 - fy), (1, fy)):
+            for dx, wx in ((0, 1.0 - fx), (1, fx)):
+                yy, xx = y0 + dy, x0 + dx
+                if wx * wy > 0 and 0 <= yy < kernel.shape[0] and 0 <= xx < kernel.shape[1]:
+                    kernel[yy, xx] += wx * wy
+    return kernel / kernel.sum()
+
+
+class CameraModel:
+    """A simulated follower camera looking at the leader's screen.
+
+    The model keeps work buffers and its random generator, so one instance must not be used
+    from several threads at once. Every random choice (colour cast, noise, background) comes
+    from ``rng``: the same seed and the same calls give identical images.
+
+    Args:
+        rng: Source of every random choice; the model keeps it.
+        intrinsics: Camera intrinsics and distortion (SPEC default: 640x480, f = 500 px).
+        layout: Screen layout (SPEC default).
+        mount: Mounting geometry (SPEC default).
+        backgrounds: Bank of background images of the camera's size; None gives mid-grey.
+
+    Raises:
+        InputError: An argument has the wrong type, or the bank's size is not the image size.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        intrinsics: CameraIntrinsics | None = None,
+        layout: ScreenLayout | None = None,
+        mount: Mount | None = None,
+        backgrounds: BackgroundBank | None = None,
+    ) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        for value, cls, name in (
+            (intrinsics, CameraIntrinsics, "intrinsics"),
+            (layout, ScreenLayout, "layout"),
+            (mount, Mount, "mount"),
+            (backgrounds, BackgroundBank, "backgrounds"),
+        ):
+            if value is not None and not isinstance(value, cls):
+                raise InputError(f"{name} must be a {cls.__name__} or None, got {value!r}")
+        self.intrinsics = intrinsics or CameraIntrinsics.default()
+        self.layout = layout or ScreenLayout()
+        self.mount = mount or Mount()
+        self.backgrounds = backgrounds
+        w, h = self.intrinsics.width, self.intrinsics.height
+        if backgrounds is not None and backgrounds.size != (w, h):
+            raise InputError(
+                f"backgrounds are {backgrounds.size[0]}x{backgrounds.size[1]}, the camera is {w}x{h}"
+            )
+        self._rng = rng
+        #: Per-channel (B, G, R) gains of the screen's light: a mild white-balance cast.
+        self.white_balance = np.array(
+            [rng.uniform(0.97, 1.03), 1.0, rng.uniform(0.97, 1.03)], dtype=np.float64
+        )
+        m = _NOISE_MARGIN
+        # standard normal noise in 1/256 steps (int16 halves the memory traffic of float32)
+        bank = rng.standard_normal((h + m, w + m, 3), dtype=np.float32)
+        self._noise_bank = np.rint(np.clip(bank, -8.0, 8.0) * 256.0).astype(np.int16)
+        self._sigma = np.empty((h, w, 3), dtype=np.int16)
+        self._noise = np.empty((h, w, 3), dtype=np.int16)
+        self._noisy = np.empty((h, w, 3), dtype=np.uint8)
+        self._blur_a = np.empty((h, w, 3), dtype=np.uint8)
+        self._blur_b = np.empty((h, w, 3), dtype=np.uint8)
+        lay = self.layout
+        self._panel_px = np.array(
+            [[0, 0], [lay.width_px, 0], [lay.width_px, lay.height_px], [0, lay.height_px]],
+            dtype=np.float64,
+        )
+        # ideal-pixel canvas the panel may be drawn on: the image, or what the lens sees of it
+        self._canvas = (0.0, 0.0, float(w), float(h))
+        self._map: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+        if self.intrinsics.has_distortion:
+            self._init_distortion()
+
+    # ----------------------------------------------------------------------------- geometry
+
+    def _init_distortion(self) -> None:
+        """Precompute, for every raw pixel, its ideal pinhole position (``cv2.remap`` maps)."""
+        w, h = self.intrinsics.width, self.intrinsics.height
+        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        raw = np.stack([xs.ravel(), ys.ravel()], axis=1)
+        ideal = self.intrinsics.undistort_points(raw).reshape(h, w, 2)
+        lim = 2.0 * max(w, h)
+        bad = ~np.all(np.isfinite(ideal), axis=2)
+        bad |= (ideal[..., 0] < -lim) | (ideal[..., 0] > w + lim)
+        bad |= (ideal[..., 1] < -lim) | (ideal[..., 1] > h + lim)
+        ideal[bad] = -1e6  # remaps to the border: nothing of the panel lands there
+        good = ideal[~bad]
+        if len(good) == 0:
+            raise InputError("intrinsics: the distortion model maps no pixel to a finite ray")
+        self._canvas = (
+            float(np.floor(good[:, 0].min())),
+            float(np.floor(good[:, 1].min())),
+            float(np.ceil(good[:, 0].max()) + 1),
+            float(np.ceil(good[:, 1].max()) + 1),
+        )
+        self._map = (
+            np.ascontiguousarray(ideal[..., 0], dtype=np.float32),
+            np.ascontiguousarray(ideal[..., 1], dtype=np.float32),
+        )
+        gy = np.unique(np.r_[np.arange(0, h, _GRID), h - 1])
+        gx = np.unique(np.r_[np.arange(0, w, _GRID), w - 1])
+        self._grid_raw = np.stack(np.meshgrid(gx, gy), axis=2).astype(np.float64)
+        self._grid_ideal = ideal[np.ix_(gy, gx)]
+        steps = [
+            np.linalg.norm(np.diff(self._grid_ideal, axis=a), axis=2) for a in (0, 1)
+        ]
+        finite = [s[np.isfinite(s) & (s < lim)] for s in steps]
+        self._grid_margin = 2.0 + max((float(f.max()) for f in finite if f.size), default=_GRID)
+
+    def screen_homography(self, pose: RelativePose) -> FloatArray:
+        """The 3x3 map from screen pixels to ideal camera pixels at ``pose``.
+
+        Built in closed form from the plane's pose (valid even if part of the screen is behind
+        the camera), normalised so that ``H[2, 2] = 1`` when that entry is nonzero.
+        """
+        base = screen_points_camera(
+            pose, self.layout, self.mount, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+        )
+        m = np.column_stack([base[1] - base[0], base[2] - base[0], base[0]])
+        hom = self.intrinsics.matrix @ m
+        if abs(hom[2, 2]) > 1e-12:
+            hom = hom / hom[2, 2]
+        return np.asarray(hom, dtype=np.float64)
+
+    def project(self, pose: RelativePose, pts_px: npt.ArrayLike) -> FloatArray:
+        """Raw image positions (with lens distortion) of screen pixels at ``pose``.
+
+        Args:
+            pose: Leader pose in the follower frame.
+            pts_px: (N, 2) screen pixel coordinates.
+
+        Returns:
+            (N, 2) float64 raw camera pixels; NaN rows for points not in front of the camera.
+        """
+        cam = screen_points_camera(pose, self.layout, self.mount, np.asarray(pts_px))
+        out = np.full((len(cam), 2), np.nan, dtype=np.float64)
+        front = cam[:, 2] > 0.0
+        if np.any(front):
+            out[front] = self.intrinsics.project(cam[front])
+        return out
+
+    def _ideal(self, cam: FloatArray) -> FloatArray:
+        k = self.intrinsics
+        return cam[:, :2] / cam[:, 2:3] * [k.fx, k.fy] + [k.cx, k.cy]
+
+    def _in_view(self, pose: RelativePose, theta: float) -> bool:
+        if theta >= math.pi / 2:
+            return False
+        cam = screen_points_camera(pose, self.layout, self.mount, self._panel_px)
+        if np.any(cam[:, 2] <= _Z_NEAR):
+            return False
+        ideal = self._ideal(cam)
+        x0, y0, x1, y1 = self._canvas
+        if np.any((ideal < [x0, y0]) | (ideal > [x1 - 1, y1 - 1])):
+            return False  # outside what the lens maps onto the sensor (no fold-back)
+        raw = self.intrinsics.project(cam)
+        w, h = self.intrinsics.width, self.intrinsics.height
+        return bool(np.all((raw >= 0.0) & (raw <= [w - 1.0, h - 1.0])))
+
+    # ---------------------------------------------------------------------------- rendering
+
+    def capture(
+        self,
+        screen: np.ndarray,
+        pose: RelativePose,
+        effects: CameraEffects | None = None,
+        background: np.ndarray | None = None,
+    ) -> CameraFrame:
+        """Simulate one camera frame of ``screen`` shown by the leader at ``pose``.
+
+        Args:
+            screen: (layout.height_px, layout.width_px) uint8 grey screen frame (0 black,
+                255 white), e.g. from :class:`~oisac.link.transmitter.FrameRenderer`.
+            pose: Leader pose in the follower frame F.
+            effects: Optical, display and sensor effects (defaults if None).
+            background: (H, W, 3) uint8 BGR scene behind the screen (not modified); if None,
+                one from the bank, else mid-grey.
+
+        Returns:
+            The image and its ground truth.
+
+        Raises:
+            InputError: Wrong screen or background shape/dtype, or wrong argument types.
+        """
+        lay = self.layout
+        if not isinstance(screen, np.ndarray) or screen.dtype != np.uint8:
+            raise InputError(f"screen must be a uint8 numpy array, got {_describe(screen)}")
+        if screen.shape != (lay.height_px, lay.width_px):
+            raise InputError(
+                f"screen must have shape ({lay.height_px}, {lay.width_px}) (grey), got {screen.shape}"
+            )
+        if not isinstance(pose, RelativePose):
+            raise InputError(f"pose must be a RelativePose, got {pose!r}")
+        eff = CameraEffects() if effects is None else effects
+        if not isinstance(eff, CameraEffects):
+            raise InputError(f"effects must be CameraEffects or None, got {effects!r}")
+        img = self._background(background)
+        theta = viewing_angle(pose, self.mount)
+        hom = self.screen_homography(pose)
+        points = self.project(pose, lay.marker_centres_px)
+        in_view = self._in_view(pose, theta)
+        self._draw_panel(img, screen, pose, hom, eff, theta)
+        img = self._blur(img, eff)
+        # with JPEG the decoder allocates the result, so the noisy image can be a work buffer
+        img = self._add_noise(img, eff, None if eff.jpeg_quality is None else self._noisy)
+        if eff.jpeg_quality is not None:
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, eff.jpeg_quality])
+            if not ok:  # pragma: no cover - OpenCV always encodes a valid uint8 image
+                raise RuntimeError("JPEG encoding failed")
+            img = np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), dtype=np.uint8)
+        return CameraFrame(image=img, points=points, screen_in_view=in_view, homography=hom)
+
+    def _background(self, background: np.ndarray | None) -> ByteArray:
+        w, h = self.intrinsics.width, self.intrinsics.height
+        if background is not None:
+            if (
+                not isinstance(background, np.ndarray)
+                or background.dtype != np.uint8
+                or background.shape != (h, w, 3)
+            ):
+                raise InputError(
+                    f"background must be a ({h}, {w}, 3) uint8 BGR array, got {_describe(background)}"
+                )
+            return np.array(background, dtype=np.uint8, order="C", copy=True)
+        if self.backgrounds is not None:
+            return self.backgrounds.sample(self._rng)
+        return np.full((h, w, 3), 128, dtype=np.uint8)
+
+    def _draw_panel(
+        self,
+        img: ByteArray,
+        screen: np.ndarray,
+        pose: RelativePose,
+        hom: FloatArray,
+        eff: CameraEffects,
+        theta: float,
+    ) -> None:
+        """Draw the bezel and the panel (or the panel's back) into ``img`` in place."""
+        lay = self.layout
+        bx, by = eff.bezel_m / lay.pitch_x_m, eff.bezel_m / lay.pitch_y_m
+        bezel_px = self._panel_px + np.array([[-bx, -by], [bx, -by], [bx, by], [-bx, by]])
+        bezel3 = _clip_near(screen_points_camera(pose, lay, self.mount, bezel_px))
+        if len(bezel3) < 3:
+            return
+        bezel = self._ideal(bezel3)
+        cx0, cy0, cx1, cy1 = self._canvas
+        x0 = int(max(cx0, math.floor(bezel[:, 0].min())))
+        y0 = int(max(cy0, math.floor(bezel[:, 1].min())))
+        x1 = int(min(cx1, math.ceil(bezel[:, 0].max()) + 1))
+        y1 = int(min(cy1, math.ceil(bezel[:, 1].max()) + 1))
+        if x1 <= x0 or y1 <= y0:
+            return
+        size = (x1 - x0, y1 - y0)
+        origin = np.array([x0, y0], dtype=np.float64)
+        bezel_grey = int(round(0.5 * eff.black_level))
+        layer = np.full((size[1], size[0], 3), bezel_grey, dtype=np.uint8)
+        if theta < math.pi / 2:  # the front faces the camera: draw the panel's content
+            panel3 = _clip_near(screen_points_camera(pose, lay, self.mount, self._panel_px))
+            if len(panel3) >= 3:
+                k = self.intrinsics
+                scale = max(k.fx, k.fy) * lay.pitch_x_m / float(panel3[:, 2].min()) * 1.2
+                small, sx, sy = _downscale(screen, min(1.0, 2.0 * scale))
+                h_roi = (
+                    _translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0])
+                    @ _translation(0.5, 0.5)
+                )
+                warped = cv2.warpPerspective(
+                    small, h_roi, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+                )
+                lut = eff.response(theta)[:, None] * self.white_balance[None, :]
+                lut3 = np.clip(np.rint(lut), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+                panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), lut3)
+                mask = np.zeros((size[1], size[0]), dtype=np.uint8)
+                cv2.fillConvexPoly(mask, _fixed(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
+                cv2.copyTo(panel, mask, layer)
+        alpha = np.zeros((size[1], size[0]), dtype=np.uint8)
+        cv2.fillConvexPoly(alpha, _fixed(bezel - origin), 255, cv2.LINE_AA, 4)
+        if self._map is None:
+            _blend(img[y0:y1, x0:x1], layer, alpha)
+            return
+        # lens distortion: pull the ideal layer into the raw pixels that see it
+        g = self._grid_ideal
+        m = self._grid_margin
+        near = (
+            (g[..., 0] >= x0 - m) & (g[..., 0] <= x1 + m) & (g[..., 1] >= y0 - m) & (g[..., 1] <= y1 + m)
+        )
+        if not np.any(near):
+            return
+        raw = self._grid_raw[near]
+        w, h = self.intrinsics.width, self.intrinsics.height
+        rx0, ry0 = (max(0, int(v) - _GRID) for v in raw.min(axis=0))
+        rx1, ry1 = min(w, int(raw[:, 0].max()) + _GRID + 1), min(h, int(raw[:, 1].max()) + _GRID + 1)
+        mx = self._map[0][ry0:ry1, rx0:rx1] - np.float32(x0)
+        my = self._map[1][ry0:ry1, rx0:rx1] - np.float32(y0)
+        layer_raw = cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        alpha_raw = cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        _blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
+
+    def _blur(self, img: ByteArray, eff: CameraEffects) -> ByteArray:
+        """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img."""
+        sigma, length = eff.defocus_sigma_px, eff.motion_blur_px
+        gauss = _gaussian_1d(sigma) if sigma >= 0.15 else np.ones(1)
+        line = _line_kernel(length, eff.motion_blur_angle) if length >= 0.25 else np.ones((1, 1))
+        if gauss.size == 1 and line.size == 1:
+            return img
+        if line.size == 1:  # defocus only: OpenCV's fixed-point Gaussian is the fastest path
+            cv2.GaussianBlur(img, (gauss.size, gauss.size), sigma, dst=self._blur_a)
+            return self._blur_a
+        if line.shape[0] == 1 or line.shape[1] == 1:
+            # axis-aligned motion: fold it into the separable Gaussian (one pass)
+            kx = np.convolve(gauss, line.ravel()) if line.shape[0] == 1 else gauss
+            ky = np.convolve(gauss, line.ravel()) if line.shape[1] == 1 and line.size > 1 else gauss
+            cv2.sepFilter2D(img, -1, kx, ky, dst=self._blur_a)
+            return self._blur_a
+        src = img
+        if gauss.size > 1:
+            cv2.sepFilter2D(img, -1, gauss, gauss, dst=self._blur_b)
+            src = self._blur_b
+        cv2.filter2D(src, -1, line, dst=self._blur_a)
+        return self._blur_a
+
+    def _add_noise(
+        self, img: ByteArray, eff: CameraEffects, out: ByteArray | None = None
+    ) -> ByteArray:
+        """Signal-dependent Gaussian noise from a shifted slice of the precomputed bank.
+
+        Writes into ``out`` if given, else into a new array (never into a work buffer).
+        """
+        if eff.noise_sigma <= 0:
+            if out is None:
+                return np.array(img, copy=True)
+            np.copyto(out, img)
+            return out
+        w, h = self.intrinsics.width, self.intrinsics.height
+        oy, ox = (int(v) for v in self._rng.integers(0, _NOISE_MARGIN + 1, size=2))
+        sign = 1.0 if self._rng.random() < 0.5 else -1.0
+        levels = np.arange(256, dtype=np.float64)
+        # per-level std in 1/16 grey levels; bank * lut / 4096 is the noise in grey levels
+        lut = np.rint(sign * 16.0 * eff.noise_sigma * np.sqrt(0.5 + levels / 256.0))
+        cv2.LUT(img, lut.astype(np.int16), dst=self._sigma)
+        bank = self._noise_bank[oy : oy + h, ox : ox + w]
+        cv2.multiply(bank, self._sigma, dst=self._noise, scale=1.0 / 4096.0)
+        if out is None:
+            return np.asarray(cv2.add(img, self._noise, dtype=cv2.CV_8U), dtype=np.uint8)
+        cv2.add(img, self._noise, dst=out, dtype=cv2.CV_8U)
+        return out
+
+
+def _blend(dst: ByteArray, src: ByteArray, alpha: ByteArray) -> None:
+    """``dst = src * a + dst * (1 - a)`` in place, with ``a = alpha / 255``."""
+    a = alpha.astype(np.float32) * np.float32(1.0 / 255.0)
+    dst[...] = cv2.blendLinear(src, dst, a, 1.0 - a)
+
+
+def _fixed(pts: FloatArray) -> npt.NDArray[np.int32]:
+    """Polygon vertices in OpenCV's 4-bit fixed point (``shift=4``), clamped to int range."""
+    return np.clip(np.rint(pts * 16.0), -(2**28), 2**28).astype(np.int32).reshape(-1, 1, 2)
+
+
+def _downscale(screen: np.ndarray, target: float) -> tuple[np.ndarray, float, float]:
+    """Shrink ``screen`` to about ``target`` times its size for anti-aliased warping.
+
+    Exact halvings (fast 2x2 area averages) while the result stays at least ``target``, then a
+    bilinear resize (ratio below 2) when more than 30 % above it.
+
+    Returns:
+        The image and its x and y scale factors relative to ``screen`` (corner convention).
+    """
+    full_h, full_w = screen.shape
+    img, h, w = screen, full_h, full_w
+    while w % 2 == 0 and h % 2 == 0 and w // 2 >= target * full_w and w >= 4 and h >= 4:
+        w, h = w // 2, h // 2
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    tw, th = max(2, round(target * full_w)), max(2, round(target * full_h))
+    if w > 1.3 * tw:
+        w, h = tw, th
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
+    return img, w / full_w, h / full_h
+
+
+def _describe(value: object) -> str:
+    if isinstance(value, np.ndarray):
+        return f"shape {value.shape}, dtype {value.dtype}"
+    return type(value).__name__
