@@ -92,30 +92,39 @@ def test_points_oblique_match_closed_form_and_paper_pose(screen: np.ndarray, deg
     assert -x_o + mount.d_l * math.sin(gamma) == pytest.approx(pose.y, abs=1e-9)
 
 
-def test_rendered_marker_lands_on_true_point(screen: np.ndarray) -> None:
-    """Sub-pixel registration: the white centre's centroid is the projected marker centre."""
-    pose = RelativePose(x=1.123 + 0.258, y=0.0371, gamma=0.0)
-    # a 1 px defocus makes the image band-limited, so a sampled centroid is unbiased
-    eff = CameraEffects(defocus_sigma_px=1.0, noise_sigma=0.0, jpeg_quality=None)
-    frame = capture(screen, pose, effects=eff, background=np.zeros((480, 640, 3), np.uint8))
+@pytest.mark.parametrize("deg", [0.0, 25.0])
+def test_rendered_squares_land_on_projected_centres(deg: float) -> None:
+    """Sub-pixel registration: a small white square's centroid is its projected centre."""
+    screen = np.zeros((LAYOUT.height_px, LAYOUT.width_px), np.uint8)
+    rects = [(300, 200, 420, 290), (1501, 137, 1611, 219), (877, 611, 1000, 703), (150, 800, 260, 911)]
+    for x0, y0, x1, y1 in rects:
+        screen[y0:y1, x0:x1] = 255
+    centres = np.array([[(x0 + x1) / 2, (y0 + y1) / 2] for x0, y0, x1, y1 in rects])
+    model = CameraModel(np.random.default_rng(0))
+    pose = RelativePose(x=1.123 + 0.258, y=0.0371, gamma=math.radians(deg))
+    # a 1 px defocus keeps the image band-limited, so a sampled centroid is unbiased
+    eff = CameraEffects(defocus_sigma_px=1.0, noise_sigma=0.0, jpeg_quality=None, black_level=0.0)
+    frame = model.capture(screen, pose, effects=eff, background=np.zeros((480, 640, 3), np.uint8))
     grey = frame.image[..., 1].astype(np.float64)
-    scale = F * LAYOUT.pitch_x_m / (pose.x - Mount().d_l - Mount().d_f)
-    r = 1.5 * LAYOUT.module_px * scale  # white centre plus half the black ring
-    for cx, cy in frame.points:
-        x0, x1 = math.ceil(cx - r), math.floor(cx + r)
-        y0, y1 = math.ceil(cy - r), math.floor(cy + r)
-        win = np.clip(grey[y0 : y1 + 1, x0 : x1 + 1] - 40.0, 0, None)
-        ys, xs = np.mgrid[y0 : y1 + 1, x0 : x1 + 1]
+    for (x0, y0, x1, y1), (cx, cy) in zip(rects, model.project(pose, centres), strict=True):
+        # under perspective the image-area centroid is slightly off the projected centre
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+        mom = cv2.moments(model.project(pose, corners).astype(np.float32))
+        truth = np.array([mom["m10"], mom["m01"]]) / mom["m00"]
+        assert np.abs(truth - [cx, cy]).max() < (1e-9 if deg == 0 else 0.05)
+        u, v = round(cx), round(cy)
+        win = grey[v - 9 : v + 10, u - 9 : u + 10]
+        ys, xs = np.mgrid[v - 9 : v + 10, u - 9 : u + 10]
         centroid = np.array([(win * xs).sum(), (win * ys).sum()]) / win.sum()
-        np.testing.assert_allclose(centroid, [cx, cy], atol=0.03)
+        np.testing.assert_allclose(centroid, truth, atol=0.025)
 
 
 def test_clean_capture_levels_at_marker(screen: np.ndarray) -> None:
     eff = CameraEffects(defocus_sigma_px=0.0, noise_sigma=0.0, jpeg_quality=None)
     frame = capture(screen, RelativePose.from_screen_distance(0.8, 0.0), effects=eff)
-    mod = LAYOUT.module_px
+    mx, my = LAYOUT.module_x_px, LAYOUT.module_y_px
     for centre in LAYOUT.marker_centres_px:
-        probes = np.array([centre, centre + [1.5 * mod, 0.0], centre + [0.0, -1.5 * mod]])
+        probes = np.array([centre, centre + [1.5 * mx, 0.0], centre + [0.0, -1.5 * my]])
         px = cv2.perspectiveTransform(probes.reshape(-1, 1, 2), frame.homography).reshape(-1, 2)
         (u0, v0), *ring = np.rint(px).astype(int)
         assert frame.image[v0, u0].min() >= eff.white_level - 10

@@ -21,7 +21,9 @@ def test_frame_writes_png_and_prints_geometry(tmp_path):
     assert rec["screen_m"] == [0.3442, 0.1936]
     pts = np.array(rec["points_px"])
     assert pts.shape == (4, 2)
-    assert math.isclose((pts[1, 0] - pts[0, 0]) * 0.3442 / 1920, 0.232, rel_tol=1e-4)
+    # the default layout: L1 = 0.27 m, L2 = 0.13 m
+    assert math.isclose((pts[1, 0] - pts[0, 0]) * 0.3442 / 1920, 0.27, rel_tol=1e-4)
+    assert math.isclose((pts[2, 1] - pts[0, 1]) * 0.1936 / 1080, 0.13, rel_tol=1e-4)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     assert img.shape == (1080, 1920) and img.dtype == np.uint8
 
@@ -40,8 +42,8 @@ def _shots(tmp_path, mode, n=3):
     from oisac.link.packet import Packet
     from oisac.link.transmitter import FrameRenderer
 
-    cam = CameraModel(rng)
     r = FrameRenderer(mode=mode)
+    cam = CameraModel(rng, layout=r.layout)
     for k in range(n):
         screen = r.render(Packet(0.1 * k, -0.05, k if mode == "default" else None))
         shot = cam.capture(screen, RelativePose.from_screen_distance(1.0, math.radians(10)), CameraEffects())

@@ -116,8 +116,9 @@ def test_packet_checks():
         Mode.parse("fast")
 
 
-def test_cell_modem_round_trip_and_whitening_balance():
-    modem = CellModem(12, 8)
+@pytest.mark.parametrize("sharpen", [0.0, 0.5])
+def test_cell_modem_round_trip_and_whitening_balance(sharpen):
+    modem = CellModem(12, 8, sharpen=sharpen)
     rng = np.random.default_rng(3)
     zeros = modem.pattern(np.zeros(96, dtype=np.uint8))
     assert 0.35 < (zeros > 0).mean() < 0.65  # whitening: an all-zero packet is not a blank matrix
@@ -127,7 +128,8 @@ def test_cell_modem_round_trip_and_whitening_balance():
         noisy = 40 + pat * 0.6 + rng.normal(0, 8, pat.shape)
         got, conf, spread = modem.demodulate(noisy.ravel())
         assert np.array_equal(got, bits)
-        assert conf.shape == (12,) and 100 < spread < 190
+        assert conf.shape == (12,) and 130 < spread < 175 * (1 + 2 * sharpen)
+        assert conf.min() > 0.15
 
 
 def test_fft_modem_round_trip_under_blur_and_gain():
@@ -141,3 +143,19 @@ def test_fft_modem_round_trip_under_blur_and_gain():
         blurred = 0.5 * pat + 0.25 * (np.roll(pat, 1, axis=1) + np.roll(pat, -1, axis=1))
         got = modem.demodulate(30 + 0.5 * blurred + rng.normal(0, 2, pat.shape))
         assert np.array_equal(got, bits)
+
+
+def test_cell_modem_equaliser_undoes_neighbour_blur():
+    # each cell leaks 12% of its value into each of its four neighbours: a lone white cell
+    # among black ones then looks darker than a black cell among white ones
+    rng = np.random.default_rng(9)
+    plain, sharp = CellModem(12, 8, sharpen=0.0), CellModem(12, 8, sharpen=0.5)
+    plain_errors = 0
+    for _ in range(50):
+        bits = rng.integers(0, 2, 96).astype(np.uint8)
+        grid = plain.pattern(bits).astype(float)
+        pad = np.pad(grid, 1)
+        seen = 0.52 * grid + 0.12 * (pad[:-2, 1:-1] + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:])
+        plain_errors += int((plain.demodulate(seen.ravel())[0] != bits).sum())
+        assert np.array_equal(sharp.demodulate(seen.ravel())[0], bits)
+    assert plain_errors > 0

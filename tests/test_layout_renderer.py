@@ -7,12 +7,12 @@ from oisac.link.packet import Packet
 from oisac.link.transmitter import FrameRenderer
 
 
-def test_marker_centres_form_the_spec_rectangle():
-    lay = ScreenLayout()
+@pytest.mark.parametrize("lay, l1, l2", [(ScreenLayout.paper(), 0.232, 0.145), (ScreenLayout(), 0.27, 0.13)])
+def test_marker_centres_form_the_l1_l2_rectangle(lay, l1, l2):
     c = lay.marker_centres_px
     pitch = lay.pitch_x_m
-    assert np.allclose((c[1] - c[0])[0] * pitch, 0.232)
-    assert np.allclose((c[2] - c[0])[1] * lay.pitch_y_m, 0.145)
+    assert np.allclose((c[1] - c[0])[0] * pitch, l1)
+    assert np.allclose((c[2] - c[0])[1] * lay.pitch_y_m, l2)
     assert np.allclose(c.mean(axis=0), [960, 540])
     # A top-left, B top-right, C bottom-left, D bottom-right
     assert c[0, 0] < c[1, 0] and c[0, 1] < c[2, 1] and c[3, 0] > c[2, 0]
@@ -20,7 +20,7 @@ def test_marker_centres_form_the_spec_rectangle():
 
 def test_layout_rejects_markers_that_do_not_fit():
     with pytest.raises(InputError, match="do not fit"):
-        ScreenLayout(marker_px=400)
+        ScreenLayout(marker_h_px=400)
     with pytest.raises(InputError, match="odd"):
         ScreenLayout(stripes_long=14)
     with pytest.raises(InputError, match="square"):
@@ -33,7 +33,7 @@ def test_rendered_frame_structure(mode):
     img = r.render(Packet(0.3, 0.1, 5 if mode == "default" else None))
     lay = r.layout
     assert img.shape == (1080, 1920) and img.dtype == np.uint8
-    mod = lay.module_px
+    mod = lay.module_x_px
     for cx, cy in lay.marker_centres_px:
         x, y = int(cx), int(cy)
         assert img[y, x] == 255  # white centre
@@ -41,7 +41,7 @@ def test_rendered_frame_structure(mode):
         assert img[y, int(cx + 2.5 * mod)] == 255  # outer white ring
     # stripes alternate between A and B
     a, b = lay.marker_centres_px[0], lay.marker_centres_px[1]
-    fr = lay.stripe_fractions(lay.stripes_long, b[0] - a[0])
+    fr = lay.stripe_fractions(lay.stripes_long, b[0] - a[0], horizontal=True)[1:-1]
     vals = [img[int(a[1]), int(a[0] + f * (b[0] - a[0]))] for f in fr]
     assert vals == [255 if k % 2 == 0 else 0 for k in range(lay.stripes_long)]
 

@@ -195,7 +195,7 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO = sys.
         renderer = FrameRenderer(mode=mode)
         sent = Packet(v=0.25, omega=-0.05, seq=42 if mode == "default" else None)
         screen = renderer.render(sent)
-        shot = CameraModel(rng).capture(
+        shot = CameraModel(rng, layout=renderer.layout).capture(
             screen, RelativePose.from_screen_distance(1.2, math.radians(20)), CameraEffects()
         )
         cv2.imwrite(str(out_dir / f"demo_{mode}_screen.png"), screen)

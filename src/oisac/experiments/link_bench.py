@@ -113,7 +113,7 @@ def run_point(
     limits = VelocityLimits()
     renderer = FrameRenderer(mode=link_mode, limits=limits)
     bank = BackgroundBank(rng)
-    camera = CameraModel(rng, backgrounds=bank)
+    camera = CameraModel(rng, layout=renderer.layout, backgrounds=bank)
     receiver = Receiver(mode=link_mode, limits=limits)
     screen = np.empty((renderer.layout.height_px, renderer.layout.width_px), dtype=np.uint8)
     in_view = lost = wrong = detected = 0

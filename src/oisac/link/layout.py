@@ -5,9 +5,15 @@ the right, ``y`` down, as the follower's camera sees the screen (SPEC: A top-lef
 C bottom-left, D bottom-right). The four marker centres form the ``L1 x L2`` rectangle centred
 on the panel.
 
-The screen background is black, like the panel's bezel: a marker is a white square, a black
+The screen background is black, like the panel's bezel: a marker is a white rectangle, a black
 ring and a white centre, so its outermost contour never merges with the bezel and the markers
 can fill the panel's height.
+
+Two layouts: :meth:`ScreenLayout.paper` keeps SPEC's geometry (L1 = 0.232 m, square 270 px
+markers); the default layout (oisac's own, chosen by measurement: see the README) spreads the markers
+to L1 = 0.27 m and makes them wider (405 px), because a view angle of 60 degrees halves their
+apparent width and the thin vertical rings failed first; and it trades some of L2 (0.13 m)
+for taller markers (330 px), whose one-module rings were what failed first at 2 m.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from functools import cached_property
 import numpy as np
 
 from oisac.errors import InputError
+from oisac.link.packet import Mode
 
 __all__ = ["ScreenLayout"]
 
@@ -35,12 +42,13 @@ class ScreenLayout:
         l1_m: Horizontal distance between marker centres (A to B), metres.
         l2_m: Vertical distance between marker centres (A to C), metres.
         marker_modules: Marker side in modules; rings are one module, the centre the rest.
-        marker_px: Marker side in screen pixels.
+        marker_w_px: Marker width in screen pixels.
+        marker_h_px: Marker height in screen pixels.
         stripes_long: Number of stripes between A-B and C-D (odd: starts and ends white).
         stripes_short: Number of stripes between A-C and B-D (odd).
         band_px: Stripe band thickness in screen pixels.
-        gap_px: Black gap between a marker and the first stripe, screen pixels.
-        data_margin_px: Black margin between the stripe bands/markers and the data matrix.
+
+    A black gap of one module separates a marker from its stripes and from the data matrix.
         cells_x: Data cells per row (default mode).
         cells_y: Data cell rows (default mode).
     """
@@ -49,20 +57,29 @@ class ScreenLayout:
     height_px: int = 1080
     width_m: float = 0.3442
     height_m: float = 0.1936
-    l1_m: float = 0.232
-    l2_m: float = 0.145
+    l1_m: float = 0.27
+    l2_m: float = 0.13
     marker_modules: int = 6
-    marker_px: int = 270
+    marker_w_px: int = 405
+    marker_h_px: int = 330
     stripes_long: int = 15
-    stripes_short: int = 7
+    stripes_short: int = 5
     band_px: int = 90
-    gap_px: int = 45
-    data_margin_px: int = 45
     cells_x: int = 12
     cells_y: int = 8
 
+    @classmethod
+    def paper(cls) -> ScreenLayout:
+        """SPEC's geometry: L1 = 0.232 m, L2 = 0.145 m, square 270 px markers."""
+        return cls(l1_m=0.232, l2_m=0.145, marker_w_px=270, marker_h_px=270, stripes_short=7)
+
+    @classmethod
+    def for_mode(cls, mode: Mode | str) -> ScreenLayout:
+        """The layout a link mode uses: :meth:`paper` for ``paper``, the default otherwise."""
+        return cls.paper() if Mode.parse(mode) is Mode.PAPER else cls()
+
     def __post_init__(self) -> None:
-        for name in ("width_px", "height_px", "marker_px", "band_px", "cells_x", "cells_y"):
+        for name in ("width_px", "height_px", "marker_w_px", "marker_h_px", "band_px", "cells_x", "cells_y"):
             if int(getattr(self, name)) <= 0:
                 raise InputError(f"ScreenLayout.{name} must be positive, got {getattr(self, name)}")
         for name in ("width_m", "height_m", "l1_m", "l2_m"):
@@ -77,12 +94,11 @@ class ScreenLayout:
                 raise InputError(f"ScreenLayout.{name} must be odd and at least 3, got {n}")
         if abs(self.pitch_x_m / self.pitch_y_m - 1.0) > 0.02:
             raise InputError("ScreenLayout: pixels must be square (width_m/width_px = height_m/height_px)")
-        half = self.marker_px / 2
         a = self.marker_centres_px[0]
-        if a[0] - half < 0 or a[1] - half < 0:
+        if a[0] - self.marker_w_px / 2 < 0 or a[1] - self.marker_h_px / 2 < 0:
             raise InputError(
-                f"ScreenLayout: markers of {self.marker_px} px at L1={self.l1_m} m, L2={self.l2_m} m "
-                "do not fit on the panel"
+                f"ScreenLayout: markers of {self.marker_w_px}x{self.marker_h_px} px at L1={self.l1_m} m, "
+                f"L2={self.l2_m} m do not fit on the panel"
             )
         x0, y0, x1, y1 = self.data_rect_px
         if x1 - x0 < self.cells_x or y1 - y0 < self.cells_y:
@@ -99,9 +115,14 @@ class ScreenLayout:
         return self.height_m / self.height_px
 
     @property
-    def module_px(self) -> float:
-        """Marker module size in screen pixels."""
-        return self.marker_px / self.marker_modules
+    def module_x_px(self) -> float:
+        """Marker module width in screen pixels."""
+        return self.marker_w_px / self.marker_modules
+
+    @property
+    def module_y_px(self) -> float:
+        """Marker module height in screen pixels."""
+        return self.marker_h_px / self.marker_modules
 
     @cached_property
     def marker_centres_px(self) -> np.ndarray:
@@ -118,14 +139,9 @@ class ScreenLayout:
     def data_rect_px(self) -> tuple[float, float, float, float]:
         """Data matrix rectangle ``(x0, y0, x1, y1)`` in screen pixels."""
         a, d = self.marker_centres_px[0], self.marker_centres_px[3]
-        half = self.marker_px / 2
-        m = self.data_margin_px
-        return (
-            float(a[0] + half + m),
-            float(a[1] + self.band_px / 2 + m),
-            float(d[0] - half - m),
-            float(d[1] - self.band_px / 2 - m),
-        )
+        mx = self.marker_w_px / 2 + self.module_x_px
+        my = self.band_px / 2 + self.module_y_px
+        return (float(a[0] + mx), float(a[1] + my), float(d[0] - mx), float(d[1] - my))
 
     def stripe_rects_px(self, start: np.ndarray, end: np.ndarray, count: int) -> list[np.ndarray]:
         """Rectangles of the stripes between two marker centres.
@@ -140,8 +156,9 @@ class ScreenLayout:
         """
         horizontal = abs(end[0] - start[0]) > abs(end[1] - start[1])
         axis = 0 if horizontal else 1
-        lo = min(start[axis], end[axis]) + self.marker_px / 2 + self.gap_px
-        hi = max(start[axis], end[axis]) - self.marker_px / 2 - self.gap_px
+        clear = self._clearance(horizontal)
+        lo = min(start[axis], end[axis]) + clear
+        hi = max(start[axis], end[axis]) - clear
         edges = np.linspace(lo, hi, count + 1)
         across = start[1 - axis]
         rects = []
@@ -153,19 +170,28 @@ class ScreenLayout:
             rects.append(np.array(r, dtype=np.float64))
         return rects
 
-    def stripe_fractions(self, count: int, length_px: float) -> np.ndarray:
-        """Centres of the stripes as fractions of the centre-to-centre distance.
+    def _clearance(self, horizontal: bool) -> float:
+        """Marker half-size plus the one-module gap, along a horizontal or vertical edge."""
+        if horizontal:
+            return self.marker_w_px / 2 + self.module_x_px
+        return self.marker_h_px / 2 + self.module_y_px
+
+    def stripe_fractions(self, count: int, length_px: float, horizontal: bool) -> np.ndarray:
+        """Positions along an edge, as fractions of the centre-to-centre distance.
 
         Args:
             count: Number of stripes along the edge.
             length_px: Centre-to-centre distance in screen pixels.
+            horizontal: The edge is A-B or C-D.
 
         Returns:
-            (count,) positions in [0, 1] along the edge, measured from the first marker.
+            (count + 2,) fractions in [0, 1] from the first marker: the gap after the first
+            marker (black), the ``count`` stripe centres (white first), the gap before the second.
         """
-        lo = self.marker_px / 2 + self.gap_px
-        edges = np.linspace(lo, length_px - lo, count + 1)
-        return (edges[:-1] + edges[1:]) / 2 / length_px
+        clear = self._clearance(horizontal)
+        edges = np.linspace(clear, length_px - clear, count + 1)
+        gap = clear - 0.5 * (self.module_x_px if horizontal else self.module_y_px)
+        return np.concatenate([[gap], (edges[:-1] + edges[1:]) / 2, [length_px - gap]]) / length_px
 
     @property
     def edges(self) -> tuple[tuple[int, int, int], ...]:

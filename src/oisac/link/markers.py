@@ -64,7 +64,7 @@ class MarkerCandidate:
         corners = _line_fit_corners(self.contour, self.quad)
         if corners is None:
             return self.centre
-        edged = _edge_fit_corners(gray, corners, self.size / modules)
+        edged = _edge_fit_corners(gray, corners, modules)
         for c in (edged, corners):
             centre = None if c is None else _diagonal_centre(c)
             if centre is not None and np.hypot(*(centre - self.centre)) < 0.2 * self.size:
@@ -130,7 +130,7 @@ _EDGE_T = np.linspace(0.2, 0.8, 9)
 _EDGE_S = np.linspace(-0.8, 0.8, 17)  # across a side, in modules, positive outwards
 
 
-def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, module: float) -> np.ndarray | None:
+def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, modules: int) -> np.ndarray | None:
     """Refit the four sides to the grey-level edge between the white ring and the outside."""
     # corners are in ring order; side k joins corner k to corner k+1
     p = np.roll(corners, 1, axis=0)
@@ -141,8 +141,10 @@ def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, module: float) -> n
     flip = np.einsum("ij,ij->i", normal, 0.5 * (p + q) - corners.mean(axis=0)) < 0
     normal[flip] *= -1
     base = p[:, None, :] + _EDGE_T[None, :, None] * d[:, None, :]  # (4, T, 2)
-    offs = _EDGE_S * module
-    pts = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
+    # the ring across side k is as wide as a module along the neighbouring sides
+    module = np.linalg.norm(np.roll(d, 1, axis=0), axis=1) / modules
+    offs = _EDGE_S[None, :] * module[:, None]  # (4, S)
+    pts = base[:, :, None, :] + offs[:, None, :, None] * normal[:, None, None, :]
     values = _sample(gray, pts.reshape(-1, 2)).reshape(4, _EDGE_T.size, _EDGE_S.size)
     inner = _EDGE_S <= 0
     lines = []
@@ -157,7 +159,7 @@ def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, module: float) -> n
                 continue
             j = start + int(np.nonzero(prof[start:] < level)[0][0])
             a, b = float(prof[j - 1]), float(prof[j])
-            s = offs[j - 1] + (a - level) / (a - b) * (offs[j] - offs[j - 1])
+            s = offs[k, j - 1] + (a - level) / (a - b) * (offs[k, j] - offs[k, j - 1])
             edge_pts.append(base[k, m] + s * normal[k])
         if len(edge_pts) < 3:
             return None
@@ -255,11 +257,16 @@ def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def _pair_kinds(
     gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLayout
 ) -> dict[tuple[int, int], int]:
-    """Stripe count (long or short edge) seen between candidate pairs that show one."""
-    expected = {
-        4 + (layout.stripes_long + 1) // 2: layout.stripes_long,
-        4 + (layout.stripes_short + 1) // 2: layout.stripes_short,
-    }
+    """Stripe count (long or short edge) seen between candidate pairs that show one.
+
+    A centre-to-centre profile crosses two white runs in each marker plus the white stripes.
+    Blur may merge a few runs, so the counts are taken with a tolerance (ranges kept apart);
+    the homography check of every stripe afterwards is exact.
+    """
+    short = 4 + (layout.stripes_short + 1) // 2
+    long = 4 + (layout.stripes_long + 1) // 2
+    expected = {r: layout.stripes_short for r in range(short - 1, short + 2)}
+    expected.update({r: layout.stripes_long for r in range(max(short + 2, long - 3), long + 2)})
     kinds: dict[tuple[int, int], int] = {}
     for i, j in itertools.combinations(range(len(cands)), 2):
         a, b = cands[i], cands[j]
@@ -310,9 +317,7 @@ def stripe_score(
     for i, j, count in layout.edges:
         a, b = centres[i], centres[j]
         length = float(np.hypot(*(b - a)))
-        fr = layout.stripe_fractions(count, length)
-        gap = (layout.marker_px / 2 + layout.gap_px / 2) / length
-        fr = np.concatenate([[gap], fr, [1 - gap]])
+        fr = layout.stripe_fractions(count, length, horizontal=bool(abs(b[0] - a[0]) > abs(b[1] - a[1])))
         pts_screen.append(a + fr[:, None] * (b - a))
         w = np.zeros(fr.size, dtype=bool)
         w[1:-1:2] = True

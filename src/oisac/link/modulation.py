@@ -37,12 +37,13 @@ class CellModem:
         cells_y: Rows of cells (a multiple of 2).
     """
 
-    def __init__(self, cells_x: int, cells_y: int) -> None:
+    def __init__(self, cells_x: int, cells_y: int, sharpen: float = 0.5) -> None:
         if cells_x % 4 or cells_y % 2:
             raise InputError("CellModem: cells_x must be a multiple of 4 and cells_y of 2")
         self.cells_x = cells_x
         self.cells_y = cells_y
         self.n_bits = cells_x * cells_y
+        self.sharpen = sharpen
         self._whitening = _pn9(self.n_bits)
         # cell index (row-major) of coded bit k: byte b fills a 4 x 2 block
         blocks_x = cells_x // 4
@@ -76,19 +77,34 @@ class CellModem:
             the white-black spread), and the spread itself in intensity units.
         """
         s = np.asarray(samples, dtype=np.float64).ravel()
-        # two-means threshold: whitening keeps both classes populated
-        thr = 0.5 * (float(s.min()) + float(s.max()))
-        for _ in range(4):
-            hi, lo = s[s > thr], s[s <= thr]
-            if hi.size == 0 or lo.size == 0:
-                break
-            thr = 0.5 * (float(hi.mean()) + float(lo.mean()))
-        hi, lo = s[s > thr], s[s <= thr]
-        spread = float(hi.mean() - lo.mean()) if hi.size and lo.size else 0.0
+        if s.size != self.n_bits:
+            raise InputError(f"CellModem needs {self.n_bits} samples, got {s.size}")
+        thr, spread, black = _two_means(s)
+        if self.sharpen and spread > 0:
+            # undo some of the blur between neighbouring cells (a zero-forcing-like
+            # equaliser on the cell grid); outside the matrix is the black margin
+            grid = np.pad(s.reshape(self.cells_y, self.cells_x), 1, constant_values=black)
+            around = 0.25 * (grid[:-2, 1:-1] + grid[2:, 1:-1] + grid[1:-1, :-2] + grid[1:-1, 2:])
+            s = s + self.sharpen * (s - around.ravel())
+            thr, spread, _ = _two_means(s)
         cells = (s > thr).astype(np.uint8)
         bits = cells[self._cell_of_bit] ^ self._whitening
         margin = np.abs(s[self._cell_of_bit] - thr) / max(spread, 1e-9)
         return bits, margin.reshape(-1, 8).min(axis=1), spread
+
+
+def _two_means(s: np.ndarray) -> tuple[float, float, float]:
+    """Threshold, white-black spread and black level of two-class samples (whitened data)."""
+    thr = 0.5 * (float(s.min()) + float(s.max()))
+    for _ in range(4):
+        hi, lo = s[s > thr], s[s <= thr]
+        if hi.size == 0 or lo.size == 0:
+            return thr, 0.0, thr
+        thr = 0.5 * (float(hi.mean()) + float(lo.mean()))
+    hi, lo = s[s > thr], s[s <= thr]
+    if hi.size == 0 or lo.size == 0:
+        return thr, 0.0, thr
+    return thr, float(hi.mean() - lo.mean()), float(lo.mean())
 
 
 class FftModem:

@@ -89,8 +89,8 @@ class Receiver:
         limits: VelocityLimits | None = None,
         intrinsics: CameraIntrinsics | None = None,
     ) -> None:
-        self.layout = layout or ScreenLayout()
         self.mode = Mode.parse(mode)
+        self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
         self._cells = CellModem(self.layout.cells_x, self.layout.cells_y)
@@ -176,40 +176,48 @@ class Receiver:
     def _search(
         self, gray: np.ndarray, window: tuple[int, int, int, int] | None, timings: dict[str, float]
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        t = time.perf_counter()
+        """Look for the screen in the tracking window, or in the whole image if None."""
         if window is None:
-            x0, y0 = 0, 0
-            roi = gray
-            block = max(15, (gray.shape[1] // 20) | 1)
+            x0, y0, roi = 0, 0, gray
+            # a window several markers wide suits near screens; far ones need a small one,
+            # or their one-module rings blur into the mean and vanish
+            blocks = [max(15, (gray.shape[1] // 20) | 1), max(7, (gray.shape[1] // 80) | 1)]
         else:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
             if roi.shape[0] < 8 or roi.shape[1] < 8:
                 return None
-            block = max(15, int(0.8 * self._last_size) | 1)
-        cands = find_candidates(roi, block, (x0, y0))
-        timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
-        t = time.perf_counter()
-        try:
-            if len(cands) < 4:
-                return None
-            quads = find_screen(gray, cands, self.layout, self._last) if window is None else []
-            if window is not None and self._last is not None:
-                near = _nearest_quad(cands, self._last, self._last_size)
-                quads = [near] if near is not None else []
-            for quad in quads[:4]:
-                coarse = np.array([c.centre for c in quad])
-                if (
-                    stripe_score(gray, self._homography(coarse), self.layout, self._warp())
-                    < _MIN_STRIPE_SCORE
-                ):
-                    continue
-                self._last_size = float(np.mean([c.size for c in quad]))
-                points = np.array([c.refined_centre(gray, self.layout.marker_modules) for c in quad])
-                return points, self._homography(points)
-            return None
-        finally:
+            blocks = [max(7, int(0.6 * self._last_size) | 1)]
+        for block in blocks:
+            t = time.perf_counter()
+            cands = find_candidates(roi, block, (x0, y0))
+            timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
+            t = time.perf_counter()
+            found = self._match(gray, cands, tracking=window is not None)
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+            if found is not None:
+                return found
+        return None
+
+    def _match(
+        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The first candidate quadruple whose stripes all check out, refined to sub-pixel."""
+        if len(cands) < 4:
+            return None
+        if tracking and self._last is not None:
+            near = _nearest_quad(cands, self._last, self._last_size)
+            quads = [near] if near is not None else []
+        else:
+            quads = find_screen(gray, cands, self.layout, self._last)
+        for quad in quads[:4]:
+            coarse = np.array([c.centre for c in quad])
+            if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+                continue
+            self._last_size = float(np.mean([c.size for c in quad]))
+            points = np.array([c.refined_centre(gray, self.layout.marker_modules) for c in quad])
+            return points, self._homography(points)
+        return None
 
     def _homography(self, points: np.ndarray) -> np.ndarray:
         """Screen pixels -> ideal (undistorted) image pixels, from the four marker centres."""

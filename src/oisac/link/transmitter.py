@@ -42,8 +42,8 @@ class FrameRenderer:
         mode: Mode | str = Mode.DEFAULT,
         limits: VelocityLimits | None = None,
     ) -> None:
-        self.layout = layout or ScreenLayout()
         self.mode = Mode.parse(mode)
+        self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.cell_modem = CellModem(self.layout.cells_x, self.layout.cells_y)
         self.fft_modem = FftModem()
@@ -61,11 +61,11 @@ class FrameRenderer:
     def _draw_static(self) -> np.ndarray:
         lay = self.layout
         img = np.full((lay.height_px, lay.width_px), BLACK, dtype=np.uint8)
-        mod = lay.module_px
         for cx, cy in lay.marker_centres_px:
             for level, value in enumerate((WHITE, BLACK, WHITE)):
-                half = lay.marker_px / 2 - level * mod
-                _fill(img, (cx - half, cy - half, cx + half, cy + half), value)
+                hx = lay.marker_w_px / 2 - level * lay.module_x_px
+                hy = lay.marker_h_px / 2 - level * lay.module_y_px
+                _fill(img, (cx - hx, cy - hy, cx + hx, cy + hy), value)
         centres = lay.marker_centres_px
         for i, j, count in lay.edges:
             for k, rect in enumerate(lay.stripe_rects_px(centres[i], centres[j], count)):

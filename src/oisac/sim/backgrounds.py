@@ -229,10 +229,9 @@ class BackgroundBank:
         kinds = ["marker"] * int(rng.integers(2, 6)) + ["stripes"] * int(rng.integers(1, 4))
         for kind in kinds:
             size = float(rng.uniform(18, 150) if kind == "marker" else rng.uniform(30, 200))
+            size = min(size, min(w, h) / 2.5)
             for _ in range(30):
-                centre = rng.uniform([size, size], [w - size, h - size]) if w > 2 * size else None
-                if centre is None:
-                    break
+                centre = rng.uniform([size, size], [w - size, h - size])
                 if all(math.dist(centre, (x, y)) > 0.8 * (size + s) for x, y, s in taken):
                     taken.append((float(centre[0]), float(centre[1]), size))
                     if kind == "marker":
@@ -244,18 +243,23 @@ class BackgroundBank:
     def _marker(
         self, rng: np.random.Generator, img: ByteArray, centre: FloatArray, size: float
     ) -> None:
-        """White square, black ring, white centre (one module each ring), on a dark surround."""
-        n = self.layout.marker_modules + int(rng.choice([-1, 0, 0, 0, 1]))
+        """White rectangle, black ring, white centre (one module each ring), on a dark surround.
+
+        Mostly with the layout's marker aspect ratio, sometimes square (the paper layout).
+        """
+        lay = self.layout
+        n = lay.marker_modules + int(rng.choice([-1, 0, 0, 0, 1]))
+        aspect = lay.module_x_px / lay.module_y_px if rng.random() < 0.7 else 1.0
         margin = float(rng.uniform(0.6, 2.0))
         half = n / 2 + margin
-        hom = _random_homography(rng, (half, half), centre, size)
+        hom = _random_homography(rng, (half * aspect, half), centre, size)
         white, black = _grey(rng, 170, 256), _grey(rng, 0, 60)
         levels = [half, n / 2, n / 2 - 1, n / 2 - 2]
         colours = [_grey(rng, 0, 60), white, black, white]
         if rng.random() < 0.3:  # a variant with a dark centre dot
             levels.append(max(0.25, n / 2 - 3 + rng.uniform(0.2, 0.8)))
             colours.append(black)
-        rects = [(-r, -r, r, r) for r in levels]
+        rects = [(-r * aspect, -r, r * aspect, r) for r in levels]
         _draw_rects(img, hom, rects, colours)
 
     def _stripes(
@@ -263,7 +267,7 @@ class BackgroundBank:
     ) -> None:
         """A short run of alternating white/black bars (starting and ending white)."""
         lay = self.layout
-        pitch = (lay.l1_m / lay.pitch_x_m - lay.marker_px - 2 * lay.gap_px) / lay.stripes_long
+        pitch = (lay.l1_m / lay.pitch_x_m - lay.marker_w_px - 2 * lay.module_x_px) / lay.stripes_long
         ratio = lay.band_px / pitch * float(rng.uniform(0.7, 1.4))  # bar length / bar width
         k = int(rng.choice([3, 5, 7, 9]))
         margin = float(rng.uniform(0.5, 1.5))

@@ -43,6 +43,10 @@ _Z_NEAR = 0.01
 _NOISE_MARGIN = 64
 #: Grid stride used to find the raw pixels that a distorted panel covers, px.
 _GRID = 8
+#: The panel is warped onto a grid this many times finer than the camera's, then area-averaged.
+_SUPERSAMPLE = 2
+#: Upper bound of the blur variance the resampling adds to the pixel box, camera px**2.
+_WARP_VARIANCE = 1.0 / 16.0
 
 
 def _real(value: object, name: str) -> float:
@@ -59,7 +63,8 @@ class CameraEffects:
     """Optical, display and sensor effects of one capture.
 
     Attributes:
-        defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10].
+        defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10]. On the panel this
+            includes the renderer's own resampling blur (at most 0.25 px).
         motion_blur_px: Length of a linear motion blur, camera px, in [0, 50].
         motion_blur_angle: Image-plane direction of the motion blur, rad (0 = along +x).
         noise_sigma: Sensor noise std at mid-grey, grey levels, in [0, 50]. The variance grows
@@ -342,14 +347,28 @@ class CameraModel:
         Built in closed form from the plane's pose (valid even if part of the screen is behind
         the camera), normalised so that ``H[2, 2] = 1`` when that entry is nonzero.
         """
-        base = screen_points_camera(
-            pose, self.layout, self.mount, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-        )
-        m = np.column_stack([base[1] - base[0], base[2] - base[0], base[0]])
-        hom = self.intrinsics.matrix @ m
+        hom = self.intrinsics.matrix @ self._plane(pose)
         if abs(hom[2, 2]) > 1e-12:
             hom = hom / hom[2, 2]
         return np.asarray(hom, dtype=np.float64)
+
+    def _plane(self, pose: RelativePose) -> FloatArray:
+        """Columns: camera-frame step per screen pixel along x, along y, and pixel (0, 0), m."""
+        base = screen_points_camera(
+            pose, self.layout, self.mount, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+        )
+        return np.column_stack([base[1] - base[0], base[2] - base[0], base[0]])
+
+    def _max_scale(self, pose: RelativePose, pts3: FloatArray) -> tuple[float, float]:
+        """Largest camera px per screen px along screen x and y at the polygon ``pts3``."""
+        k, m = self.intrinsics, self._plane(pose)
+        n, z = pts3[:, :2] / pts3[:, 2:3], pts3[:, 2]
+        out = []
+        for e in (m[:, 0], m[:, 1]):
+            du = k.fx * (e[0] - n[:, 0] * e[2]) / z
+            dv = k.fy * (e[1] - n[:, 1] * e[2]) / z
+            out.append(float(np.hypot(du, dv).max()))
+        return out[0], out[1]
 
     def project(self, pose: RelativePose, pts_px: npt.ArrayLike) -> FloatArray:
         """Raw image positions (with lens distortion) of screen pixels at ``pose``.
@@ -486,18 +505,31 @@ class CameraModel:
         if theta < math.pi / 2:  # the front faces the camera: draw the panel's content
             panel3 = _clip_near(screen_points_camera(pose, lay, self.mount, self._panel_px))
             if len(panel3) >= 3:
-                k = self.intrinsics
-                scale = max(k.fx, k.fy) * lay.pitch_x_m / float(panel3[:, 2].min()) * 1.2
-                small, sx, sy = _downscale(screen, min(1.0, 2.0 * scale))
-                h_roi = (
-                    _translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0])
+                scale_x, scale_y = self._max_scale(pose, panel3)
+                response = np.clip(np.rint(eff.response(theta)), 0, 255).astype(np.uint8)
+                ss = _SUPERSAMPLE
+                small, sx, sy = _downscale(screen, ss * scale_x, ss * scale_y, response)
+                # small-image pixel -> screen px -> camera px -> supersampled ROI grid pixel
+                h_grid = (
+                    _translation(-0.5, -0.5)
+                    @ np.diag([ss, ss, 1.0])
+                    @ _translation(0.5 - x0, 0.5 - y0)
+                    @ hom
+                    @ np.diag([1.0 / sx, 1.0 / sy, 1.0])
                     @ _translation(0.5, 0.5)
                 )
-                warped = cv2.warpPerspective(
-                    small, h_roi, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+                fine = cv2.warpPerspective(
+                    small,
+                    h_grid,
+                    (ss * size[0], ss * size[1]),
+                    flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE,
                 )
-                lut = eff.response(theta)[:, None] * self.white_balance[None, :]
-                lut3 = np.clip(np.rint(lut), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+                # the sensor integrates over each pixel: an exact ss x ss box average
+                warped = cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
+                # colour cast: linear per-channel gains, so they commute with the resampling
+                gains = np.arange(256, dtype=np.float64)[:, None] * self.white_balance[None, :]
+                lut3 = np.clip(np.rint(gains), 0, 255).astype(np.uint8).reshape(1, 256, 3)
                 panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), lut3)
                 mask = np.zeros((size[1], size[0]), dtype=np.uint8)
                 cv2.fillConvexPoly(mask, _fixed(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
@@ -526,8 +558,14 @@ class CameraModel:
         _blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
 
     def _blur(self, img: ByteArray, eff: CameraEffects) -> ByteArray:
-        """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img."""
-        sigma, length = eff.defocus_sigma_px, eff.motion_blur_px
+        """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img.
+
+        The resampling already blurs the panel slightly (variance <= 1/16 px**2 on top of the
+        pixel's own 1-px box), so the Gaussian applied here has
+        ``sigma**2 = defocus_sigma_px**2 - 1/16`` (none below 0.25 px).
+        """
+        sigma = math.sqrt(max(0.0, eff.defocus_sigma_px**2 - _WARP_VARIANCE))
+        length = eff.motion_blur_px
         gauss = _gaussian_1d(sigma) if sigma >= 0.15 else np.ones(1)
         line = _line_kernel(length, eff.motion_blur_angle) if length >= 0.25 else np.ones((1, 1))
         if gauss.size == 1 and line.size == 1:
@@ -586,24 +624,36 @@ def _fixed(pts: FloatArray) -> npt.NDArray[np.int32]:
     return np.clip(np.rint(pts * 16.0), -(2**28), 2**28).astype(np.int32).reshape(-1, 1, 2)
 
 
-def _downscale(screen: np.ndarray, target: float) -> tuple[np.ndarray, float, float]:
-    """Shrink ``screen`` to about ``target`` times its size for anti-aliased warping.
+def _downscale(
+    screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
+) -> tuple[np.ndarray, float, float]:
+    """Apply the display response and halve ``screen`` while it stays above the target scale.
 
-    Exact halvings (fast 2x2 area averages) while the result stays at least ``target``, then a
-    bilinear resize (ratio below 2) when more than 30 % above it.
+    Halvings are exact 2x2 area averages (fast). The response LUT (non-linear when oblique)
+    must act on screen pixels before light from neighbours mixes; it is applied at the first
+    level at most 4 times finer than the target, to keep it cheap.
+
+    Args:
+        screen: (H, W) uint8 screen frame.
+        target_x: Smallest wanted scale along x (grid px per screen px); at most 1 is useful.
+        target_y: Same along y.
+        response: (256,) uint8 grey level the camera records for each screen value.
 
     Returns:
-        The image and its x and y scale factors relative to ``screen`` (corner convention).
+        The image in camera grey levels, and its x and y scale factors relative to
+        ``screen`` (corner convention).
     """
     full_h, full_w = screen.shape
     img, h, w = screen, full_h, full_w
-    while w % 2 == 0 and h % 2 == 0 and w // 2 >= target * full_w and w >= 4 and h >= 4:
+    tw, th = target_x * full_w, target_y * full_h
+    mapped = False
+    while w % 2 == 0 and h % 2 == 0 and w // 2 >= tw and h // 2 >= th:
+        if not mapped and w <= 4 * tw and h <= 4 * th:
+            img, mapped = cv2.LUT(img, response), True
         w, h = w // 2, h // 2
         img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    tw, th = max(2, round(target * full_w)), max(2, round(target * full_h))
-    if w > 1.3 * tw:
-        w, h = tw, th
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
+    if not mapped:
+        img = cv2.LUT(img, response)
     return img, w / full_w, h / full_h
 
 
