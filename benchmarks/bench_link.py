@@ -21,14 +21,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from oisac.sim.backgrounds import BackgroundBank
-from oisac.sim.camera_model import CameraEffects, CameraModel
 
 from oisac.link.packet import Packet
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import RelativePose
+from oisac.sim.backgrounds import BackgroundBank
+from oisac.sim.camera_model import CameraEffects, CameraModel
 
 CAMERAS = {
     "640x480": CameraIntrinsics(640, 480, 500.0, 500.0, 320.0, 240.0),
@@ -63,8 +63,8 @@ def bench_size(size: str, frames: int, seed: int) -> dict[str, float]:
     intr = CAMERAS[size]
     rng = np.random.default_rng(seed)
     bank = BackgroundBank(rng, size=(intr.width, intr.height))
-    cam = CameraModel(rng, intrinsics=intr, backgrounds=bank)
     renderer = FrameRenderer(mode="default")
+    cam = CameraModel(rng, intrinsics=intr, layout=renderer.layout, backgrounds=bank)
     screens = {"oisac": renderer.render(Packet(0.3, -0.1, 42)), **reference_screens()}
     shots: dict[str, list[np.ndarray]] = {k: [] for k in screens}
     ok = {k: 0 for k in screens}
@@ -130,8 +130,9 @@ def bench_tx_and_camera(n: int, seed: int) -> dict[str, float]:
         p = Packet(0.3, -0.1, 42 if mode == "default" else None)
         out[f"render_{mode}"] = _time(lambda r=r, p=p, buf=buf: r.render(p, out=buf), n)
     rng = np.random.default_rng(seed)
-    cam = CameraModel(rng)
-    screen = FrameRenderer().render(Packet(0.3, -0.1, 42))
+    tx = FrameRenderer()
+    cam = CameraModel(rng, layout=tx.layout)
+    screen = tx.render(Packet(0.3, -0.1, 42))
     pose = RelativePose.from_screen_distance(1.2, math.radians(20))
     fx = CameraEffects()
     out["camera_jpeg"] = _time(lambda: cam.capture(screen, pose, fx), n)
@@ -162,7 +163,8 @@ def main() -> int:
     args = ap.parse_args()
     lines = [f"Machine: {machine()}", f"Frames per size: {args.frames}; medians in ms.", ""]
     lines += [
-        "| camera | oisac cold | oisac tracked | ArucoDetector 4x4_50 | QRCodeDetector detect+decode | oisac decoded | ArUco found | QR decoded |",
+        "| camera | oisac cold | oisac tracked | ArucoDetector 4x4_50 | QRCodeDetector detect+decode "
+        "| oisac decoded | ArUco found | QR decoded |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for size in CAMERAS:
@@ -174,9 +176,11 @@ def main() -> int:
     t = bench_tx_and_camera(max(50, args.frames // 2), args.seed)
     lines += [
         "",
-        "| renderer paper (1920x1080) | renderer default (1920x1080) | camera model 640x480 (JPEG) | camera model (no JPEG) |",
+        "| renderer paper (1920x1080) | renderer default (1920x1080) "
+        "| camera model 640x480 (JPEG) | camera model (no JPEG) |",
         "|---|---|---|---|",
-        f"| {t['render_paper']:.2f} | {t['render_default']:.2f} | {t['camera_jpeg']:.2f} | {t['camera_no_jpeg']:.2f} |",
+        f"| {t['render_paper']:.2f} | {t['render_default']:.2f} "
+        f"| {t['camera_jpeg']:.2f} | {t['camera_no_jpeg']:.2f} |",
     ]
     text = "\n".join(lines)
     print(text)

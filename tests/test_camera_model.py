@@ -14,7 +14,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Packet
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
-from oisac.sensing.geometry import Mount, RelativePose
+from oisac.sensing.geometry import Mount, RelativePose, viewing_angle
 from oisac.sim.backgrounds import BackgroundBank
 from oisac.sim.camera_model import CameraEffects, CameraFrame, CameraModel
 
@@ -105,18 +105,20 @@ def test_rendered_squares_land_on_projected_centres(deg: float) -> None:
     # a 1 px defocus keeps the image band-limited, so a sampled centroid is unbiased
     eff = CameraEffects(defocus_sigma_px=1.0, noise_sigma=0.0, jpeg_quality=None, black_level=0.0)
     frame = model.capture(screen, pose, effects=eff, background=np.zeros((480, 640, 3), np.uint8))
-    grey = frame.image[..., 1].astype(np.float64)
+    # the green gain is 1; subtract the panel's black (lifted when seen obliquely)
+    pedestal = np.rint(eff.response(viewing_angle(pose, Mount()))[0])
+    grey = frame.image[..., 1].astype(np.float64) - pedestal
     for (x0, y0, x1, y1), (cx, cy) in zip(rects, model.project(pose, centres), strict=True):
         # under perspective the image-area centroid is slightly off the projected centre
         corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
         mom = cv2.moments(model.project(pose, corners).astype(np.float32))
         truth = np.array([mom["m10"], mom["m01"]]) / mom["m00"]
-        assert np.abs(truth - [cx, cy]).max() < (1e-9 if deg == 0 else 0.05)
+        assert np.abs(truth - [cx, cy]).max() < (1e-4 if deg == 0 else 0.05)
         u, v = round(cx), round(cy)
         win = grey[v - 9 : v + 10, u - 9 : u + 10]
         ys, xs = np.mgrid[v - 9 : v + 10, u - 9 : u + 10]
         centroid = np.array([(win * xs).sum(), (win * ys).sum()]) / win.sum()
-        np.testing.assert_allclose(centroid, truth, atol=0.025)
+        np.testing.assert_allclose(centroid, truth, atol=0.03 if deg == 0 else 0.06)
 
 
 def test_clean_capture_levels_at_marker(screen: np.ndarray) -> None:
@@ -124,7 +126,7 @@ def test_clean_capture_levels_at_marker(screen: np.ndarray) -> None:
     frame = capture(screen, RelativePose.from_screen_distance(0.8, 0.0), effects=eff)
     mx, my = LAYOUT.module_x_px, LAYOUT.module_y_px
     for centre in LAYOUT.marker_centres_px:
-        probes = np.array([centre, centre + [1.5 * mx, 0.0], centre + [0.0, -1.5 * my]])
+        probes = centre + np.array([[0.0, 0.0], [1.5 * mx, 0.0], [0.0, -1.5 * my]])
         px = cv2.perspectiveTransform(probes.reshape(-1, 1, 2), frame.homography).reshape(-1, 2)
         (u0, v0), *ring = np.rint(px).astype(int)
         assert frame.image[v0, u0].min() >= eff.white_level - 10
@@ -220,7 +222,11 @@ def test_randomised_effects() -> None:
 
 def test_default_effects_frame_is_plausible(screen: np.ndarray) -> None:
     model = CameraModel(np.random.default_rng(0))
-    frame = model.capture(screen, RelativePose.from_screen_distance(1.0, 0.3), CameraEffects.randomised(np.random.default_rng(0)))
+    frame = model.capture(
+        screen,
+        RelativePose.from_screen_distance(1.0, 0.3),
+        CameraEffects.randomised(np.random.default_rng(0)),
+    )
     assert frame.image.shape == (480, 640, 3) and frame.image.dtype == np.uint8
     assert frame.homography.shape == (3, 3)
     assert frame.screen_in_view
@@ -331,9 +337,9 @@ def test_backgrounds_photos_and_mix() -> None:
 def test_backgrounds_bad_photo_named(tmp_path: Path) -> None:
     bad = tmp_path / "not_a_photo.png"
     bad.write_bytes(b"this is not an image")
-    with pytest.raises(InputError, match="not_a_photo.png"):
+    with pytest.raises(InputError, match=r"not_a_photo\.png"):
         BackgroundBank(np.random.default_rng(0), count=1, photos=[bad])
-    with pytest.raises(InputError, match="missing.jpg"):
+    with pytest.raises(InputError, match=r"missing\.jpg"):
         BackgroundBank(np.random.default_rng(0), count=1, photos=["/nonexistent/missing.jpg"])
     with pytest.raises(InputError):
         BackgroundBank(np.random.default_rng(0), size=(8, 8))

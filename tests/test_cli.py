@@ -5,11 +5,11 @@ import math
 import cv2
 import numpy as np
 import pytest
-from oisac.sim.camera_model import CameraEffects, CameraModel
 
 from oisac.cli.main import decode, frame, main
 from oisac.sensing.camera import CameraIntrinsics, save_camera_info
 from oisac.sensing.geometry import RelativePose
+from oisac.sim.camera_model import CameraEffects, CameraModel
 
 
 def test_frame_writes_png_and_prints_geometry(tmp_path):

@@ -197,7 +197,7 @@ def run_link_bench(
     seed: int = 1,
     workers: int = 1,
     json_path: Path | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
 ) -> list[LinkPoint]:
     """Run every table point; the JSON file is rewritten after each finished point.
 

@@ -51,9 +51,9 @@ class MarkerCandidate:
     def refined_centre(self, gray: np.ndarray, modules: int) -> np.ndarray:
         """Sub-pixel centre: the diagonals' intersection of the outer square.
 
-        The square's sides are first line fits to the contour, then line fits to the grey-level
-        edge (the half-way crossing between the white ring and the dark outside, found on
-        profiles across each side), which does not depend on the binarisation threshold.
+        The square's sides are first line fits to the contour, then line fits to the centre
+        line of the outer white ring, found on grey-level profiles across each side, which
+        depends neither on the binarisation threshold nor on blur.
 
         Args:
             gray: (H, W) uint8 full image.
@@ -64,7 +64,7 @@ class MarkerCandidate:
         corners = _line_fit_corners(self.contour, self.quad)
         if corners is None:
             return self.centre
-        edged = _edge_fit_corners(gray, corners, modules)
+        edged = _ridge_fit_corners(gray, corners, modules)
         for c in (edged, corners):
             centre = None if c is None else _diagonal_centre(c)
             if centre is not None and np.hypot(*(centre - self.centre)) < 0.2 * self.size:
@@ -126,44 +126,42 @@ def _line_fit_corners(contour: np.ndarray, corners: np.ndarray) -> np.ndarray | 
     return _corners_of(lines)
 
 
-_EDGE_T = np.linspace(0.2, 0.8, 9)
-_EDGE_S = np.linspace(-0.8, 0.8, 17)  # across a side, in modules, positive outwards
+_RIDGE_T = np.linspace(0.2, 0.8, 9)
+_RIDGE_S = np.linspace(-1.25, 0.5, 15)  # across a side, in modules, positive outwards
 
 
-def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, modules: int) -> np.ndarray | None:
-    """Refit the four sides to the grey-level edge between the white ring and the outside."""
-    # corners are in ring order; side k joins corner k to corner k+1
+def _ridge_fit_corners(gray: np.ndarray, corners: np.ndarray, modules: int) -> np.ndarray | None:
+    """Refit the four sides to the centre line of the outer white ring.
+
+    The ring's centre line is a rectangle inset by half a module, so its diagonals still meet
+    at the projected centre; unlike an edge, the centre of a thin blurred bar does not move
+    with blur or with the bar's apparent width, which differs between the near and the far
+    side of an oblique marker.
+    """
+    # corners are in ring order; side k joins corner k-1 to corner k
     p = np.roll(corners, 1, axis=0)
-    q = corners
-    d = q - p
+    d = corners - p
     normal = np.stack([d[:, 1], -d[:, 0]], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    flip = np.einsum("ij,ij->i", normal, 0.5 * (p + q) - corners.mean(axis=0)) < 0
+    flip = np.einsum("ij,ij->i", normal, p + 0.5 * d - corners.mean(axis=0)) < 0
     normal[flip] *= -1
-    base = p[:, None, :] + _EDGE_T[None, :, None] * d[:, None, :]  # (4, T, 2)
+    base = p[:, None, :] + _RIDGE_T[None, :, None] * d[:, None, :]  # (4, T, 2)
     # the ring across side k is as wide as a module along the neighbouring sides
     module = np.linalg.norm(np.roll(d, 1, axis=0), axis=1) / modules
-    offs = _EDGE_S[None, :] * module[:, None]  # (4, S)
+    offs = _RIDGE_S[None, :] * module[:, None]  # (4, S)
     pts = base[:, :, None, :] + offs[:, None, :, None] * normal[:, None, None, :]
-    values = _sample(gray, pts.reshape(-1, 2)).reshape(4, _EDGE_T.size, _EDGE_S.size)
-    inner = _EDGE_S <= 0
+    values = _sample(gray, pts.reshape(-1, 2)).reshape(4, _RIDGE_T.size, _RIDGE_S.size)
+    low = values.min(axis=2, keepdims=True)
+    high = values.max(axis=2, keepdims=True)
+    weight = np.clip(values - 0.5 * (low + high), 0.0, None)  # the bump above half height
+    total = weight.sum(axis=2)
     lines = []
     for k in range(4):
-        edge_pts = []
-        for m in range(_EDGE_T.size):
-            prof = values[k, m]
-            start = int(np.argmax(np.where(inner, prof, -1.0)))  # brightest point inside
-            low = float(prof[start:].min())
-            level = 0.5 * (float(prof[start]) + low)
-            if prof[start] - low < 20:
-                continue
-            j = start + int(np.nonzero(prof[start:] < level)[0][0])
-            a, b = float(prof[j - 1]), float(prof[j])
-            s = offs[k, j - 1] + (a - level) / (a - b) * (offs[k, j] - offs[k, j - 1])
-            edge_pts.append(base[k, m] + s * normal[k])
-        if len(edge_pts) < 3:
+        ok = (total[k] > 0) & ((high - low)[k, :, 0] >= 20)
+        if int(ok.sum()) < 3:
             return None
-        lines.append(_line(np.array(edge_pts)))
+        s_peak = (weight[k, ok] * offs[k][None, :]).sum(axis=1) / total[k, ok]
+        lines.append(_line(base[k, ok] + s_peak[:, None] * normal[k][None, :]))
     # lines[k] is the side ending at corner k, so corner k is where lines[k] meets lines[k+1]
     return _corners_of(lines[1:] + lines[:1])
 
@@ -290,9 +288,9 @@ def _order_quad(pts: np.ndarray) -> list[int] | None:
     bottom = sorted(by_y[2:].tolist(), key=lambda n: pts[n, 0])
     order = [top[0], top[1], bottom[0], bottom[1]]
     ring = pts[[order[0], order[1], order[3], order[2]]]
-    cross = [
-        float(np.cross(ring[(k + 1) % 4] - ring[k], ring[(k + 2) % 4] - ring[(k + 1) % 4])) for k in range(4)
-    ]
+    e = np.roll(ring, -1, axis=0) - ring  # edge vectors
+    f = np.roll(e, -1, axis=0)
+    cross = (e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]).tolist()
     if not (all(c > 0 for c in cross) or all(c < 0 for c in cross)):
         return None
     return order

@@ -74,8 +74,9 @@ def _grey(rng: np.random.Generator, lo: int, hi: int) -> tuple[int, int, int]:
     return b, gg, r
 
 
-def _fixed(pts: FloatArray) -> npt.NDArray[np.int32]:
-    return np.rint(pts * 16.0).astype(np.int32).reshape(-1, 1, 2)
+def _fixed(pts: npt.ArrayLike) -> npt.NDArray[np.int32]:
+    """Polygon vertices in OpenCV's 4-bit fixed point (``shift=4``)."""
+    return np.rint(np.asarray(pts, dtype=np.float64) * 16.0).astype(np.int32).reshape(-1, 1, 2)
 
 
 def _random_homography(
@@ -240,9 +241,7 @@ class BackgroundBank:
                         self._stripes(rng, img, centre, size)
                     break
 
-    def _marker(
-        self, rng: np.random.Generator, img: ByteArray, centre: FloatArray, size: float
-    ) -> None:
+    def _marker(self, rng: np.random.Generator, img: ByteArray, centre: FloatArray, size: float) -> None:
         """White rectangle, black ring, white centre (one module each ring), on a dark surround.
 
         Mostly with the layout's marker aspect ratio, sometimes square (the paper layout).
@@ -262,9 +261,7 @@ class BackgroundBank:
         rects = [(-r * aspect, -r, r * aspect, r) for r in levels]
         _draw_rects(img, hom, rects, colours)
 
-    def _stripes(
-        self, rng: np.random.Generator, img: ByteArray, centre: FloatArray, size: float
-    ) -> None:
+    def _stripes(self, rng: np.random.Generator, img: ByteArray, centre: FloatArray, size: float) -> None:
         """A short run of alternating white/black bars (starting and ending white)."""
         lay = self.layout
         pitch = (lay.l1_m / lay.pitch_x_m - lay.marker_w_px - 2 * lay.module_x_px) / lay.stripes_long
@@ -314,7 +311,7 @@ def _procedural_base(rng: np.random.Generator, w: int, h: int) -> ByteArray:
     )
     mix = float(rng.uniform(0.0, 0.7))
     out = (1 - mix) * grad + mix * clouds
-    return np.clip(out, 0, 255).astype(np.uint8)
+    return np.asarray(np.clip(out, 0, 255), dtype=np.uint8)
 
 
 def _rect(rng: np.random.Generator, img: ByteArray) -> None:

@@ -43,10 +43,8 @@ _Z_NEAR = 0.01
 _NOISE_MARGIN = 64
 #: Grid stride used to find the raw pixels that a distorted panel covers, px.
 _GRID = 8
-#: The panel is warped onto a grid this many times finer than the camera's, then area-averaged.
-_SUPERSAMPLE = 2
-#: Upper bound of the blur variance the resampling adds to the pixel box, camera px**2.
-_WARP_VARIANCE = 1.0 / 16.0
+#: Blur variance the bilinear warp adds to the pixel's own 1-px box, camera px**2.
+_WARP_VARIANCE = 1.0 / 6.0
 
 
 def _real(value: object, name: str) -> float:
@@ -64,7 +62,7 @@ class CameraEffects:
 
     Attributes:
         defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10]. On the panel this
-            includes the renderer's own resampling blur (at most 0.25 px).
+            includes the renderer's own resampling blur (about 0.41 px).
         motion_blur_px: Length of a linear motion blur, camera px, in [0, 50].
         motion_blur_angle: Image-plane direction of the motion blur, rad (0 = along +x).
         noise_sigma: Sensor noise std at mid-grey, grey levels, in [0, 50]. The variance grows
@@ -206,7 +204,7 @@ def _gaussian_1d(sigma: float) -> FloatArray:
     radius = max(1, math.ceil(3.0 * sigma))
     x = np.arange(-radius, radius + 1, dtype=np.float64)
     g = np.exp(-0.5 * (x / sigma) ** 2)
-    return g / g.sum()
+    return np.asarray(g / g.sum(), dtype=np.float64)
 
 
 def _line_kernel(length: float, angle: float) -> FloatArray:
@@ -232,7 +230,7 @@ def _line_kernel(length: float, angle: float) -> FloatArray:
                 yy, xx = y0 + dy, x0 + dx
                 if wx * wy > 0 and 0 <= yy < kernel.shape[0] and 0 <= xx < kernel.shape[1]:
                     kernel[yy, xx] += wx * wy
-    return kernel / kernel.sum()
+    return np.asarray(kernel / kernel.sum(), dtype=np.float64)
 
 
 class CameraModel:
@@ -285,6 +283,8 @@ class CameraModel:
         self.white_balance = np.array(
             [rng.uniform(0.97, 1.03), 1.0, rng.uniform(0.97, 1.03)], dtype=np.float64
         )
+        gains = np.arange(256, dtype=np.float64)[:, None] * self.white_balance[None, :]
+        self._cast_lut = np.clip(np.rint(gains), 0, 255).astype(np.uint8).reshape(1, 256, 3)
         m = _NOISE_MARGIN
         # standard normal noise in 1/256 steps (int16 halves the memory traffic of float32)
         bank = rng.standard_normal((h + m, w + m, 3), dtype=np.float32)
@@ -335,9 +335,7 @@ class CameraModel:
         gx = np.unique(np.r_[np.arange(0, w, _GRID), w - 1])
         self._grid_raw = np.stack(np.meshgrid(gx, gy), axis=2).astype(np.float64)
         self._grid_ideal = ideal[np.ix_(gy, gx)]
-        steps = [
-            np.linalg.norm(np.diff(self._grid_ideal, axis=a), axis=2) for a in (0, 1)
-        ]
+        steps = [np.linalg.norm(np.diff(self._grid_ideal, axis=a), axis=2) for a in (0, 1)]
         finite = [s[np.isfinite(s) & (s < lim)] for s in steps]
         self._grid_margin = 2.0 + max((float(f.max()) for f in finite if f.size), default=_GRID)
 
@@ -347,21 +345,33 @@ class CameraModel:
         Built in closed form from the plane's pose (valid even if part of the screen is behind
         the camera), normalised so that ``H[2, 2] = 1`` when that entry is nonzero.
         """
-        hom = self.intrinsics.matrix @ self._plane(pose)
+        return self._homography(self._plane(pose))
+
+    def _homography(self, plane: FloatArray) -> FloatArray:
+        hom = self.intrinsics.matrix @ plane
         if abs(hom[2, 2]) > 1e-12:
             hom = hom / hom[2, 2]
         return np.asarray(hom, dtype=np.float64)
 
     def _plane(self, pose: RelativePose) -> FloatArray:
-        """Columns: camera-frame step per screen pixel along x, along y, and pixel (0, 0), m."""
+        """Columns: camera-frame step per screen pixel along x, along y, and pixel (0, 0), m.
+
+        :func:`screen_points_camera` is affine in the screen pixel, so ``plane @ [x, y, 1]``
+        is exactly its value; one call per capture instead of one per point set.
+        """
         base = screen_points_camera(
             pose, self.layout, self.mount, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
         )
         return np.column_stack([base[1] - base[0], base[2] - base[0], base[0]])
 
-    def _max_scale(self, pose: RelativePose, pts3: FloatArray) -> tuple[float, float]:
+    @staticmethod
+    def _cam(plane: FloatArray, pts_px: FloatArray) -> FloatArray:
+        """(N, 3) camera-frame points of (N, 2) screen pixels, metres."""
+        return np.asarray(pts_px @ plane[:, :2].T + plane[:, 2], dtype=np.float64)
+
+    def _max_scale(self, plane: FloatArray, pts3: FloatArray) -> tuple[float, float]:
         """Largest camera px per screen px along screen x and y at the polygon ``pts3``."""
-        k, m = self.intrinsics, self._plane(pose)
+        k, m = self.intrinsics, plane
         n, z = pts3[:, :2] / pts3[:, 2:3], pts3[:, 2]
         out = []
         for e in (m[:, 0], m[:, 1]):
@@ -380,7 +390,13 @@ class CameraModel:
         Returns:
             (N, 2) float64 raw camera pixels; NaN rows for points not in front of the camera.
         """
-        cam = screen_points_camera(pose, self.layout, self.mount, np.asarray(pts_px))
+        pts = np.asarray(pts_px, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise InputError(f"pts_px must have shape (N, 2), got {pts.shape}")
+        return self._project(self._plane(pose), pts)
+
+    def _project(self, plane: FloatArray, pts_px: FloatArray) -> FloatArray:
+        cam = self._cam(plane, pts_px)
         out = np.full((len(cam), 2), np.nan, dtype=np.float64)
         front = cam[:, 2] > 0.0
         if np.any(front):
@@ -391,10 +407,10 @@ class CameraModel:
         k = self.intrinsics
         return cam[:, :2] / cam[:, 2:3] * [k.fx, k.fy] + [k.cx, k.cy]
 
-    def _in_view(self, pose: RelativePose, theta: float) -> bool:
+    def _in_view(self, plane: FloatArray, theta: float) -> bool:
         if theta >= math.pi / 2:
             return False
-        cam = screen_points_camera(pose, self.layout, self.mount, self._panel_px)
+        cam = self._cam(plane, self._panel_px)
         if np.any(cam[:, 2] <= _Z_NEAR):
             return False
         ideal = self._ideal(cam)
@@ -444,10 +460,11 @@ class CameraModel:
             raise InputError(f"effects must be CameraEffects or None, got {effects!r}")
         img = self._background(background)
         theta = viewing_angle(pose, self.mount)
-        hom = self.screen_homography(pose)
-        points = self.project(pose, lay.marker_centres_px)
-        in_view = self._in_view(pose, theta)
-        self._draw_panel(img, screen, pose, hom, eff, theta)
+        plane = self._plane(pose)
+        hom = self._homography(plane)
+        points = self._project(plane, lay.marker_centres_px)
+        in_view = self._in_view(plane, theta)
+        self._draw_panel(img, screen, plane, hom, eff, theta)
         img = self._blur(img, eff)
         # with JPEG the decoder allocates the result, so the noisy image can be a work buffer
         img = self._add_noise(img, eff, None if eff.jpeg_quality is None else self._noisy)
@@ -478,7 +495,7 @@ class CameraModel:
         self,
         img: ByteArray,
         screen: np.ndarray,
-        pose: RelativePose,
+        plane: FloatArray,
         hom: FloatArray,
         eff: CameraEffects,
         theta: float,
@@ -487,7 +504,7 @@ class CameraModel:
         lay = self.layout
         bx, by = eff.bezel_m / lay.pitch_x_m, eff.bezel_m / lay.pitch_y_m
         bezel_px = self._panel_px + np.array([[-bx, -by], [bx, -by], [bx, by], [-bx, by]])
-        bezel3 = _clip_near(screen_points_camera(pose, lay, self.mount, bezel_px))
+        bezel3 = _clip_near(self._cam(plane, bezel_px))
         if len(bezel3) < 3:
             return
         bezel = self._ideal(bezel3)
@@ -503,34 +520,20 @@ class CameraModel:
         bezel_grey = int(round(0.5 * eff.black_level))
         layer = np.full((size[1], size[0], 3), bezel_grey, dtype=np.uint8)
         if theta < math.pi / 2:  # the front faces the camera: draw the panel's content
-            panel3 = _clip_near(screen_points_camera(pose, lay, self.mount, self._panel_px))
+            panel3 = _clip_near(self._cam(plane, self._panel_px))
             if len(panel3) >= 3:
-                scale_x, scale_y = self._max_scale(pose, panel3)
+                scale_x, scale_y = self._max_scale(plane, panel3)
                 response = np.clip(np.rint(eff.response(theta)), 0, 255).astype(np.uint8)
-                ss = _SUPERSAMPLE
-                small, sx, sy = _downscale(screen, ss * scale_x, ss * scale_y, response)
-                # small-image pixel -> screen px -> camera px -> supersampled ROI grid pixel
-                h_grid = (
-                    _translation(-0.5, -0.5)
-                    @ np.diag([ss, ss, 1.0])
-                    @ _translation(0.5 - x0, 0.5 - y0)
-                    @ hom
-                    @ np.diag([1.0 / sx, 1.0 / sy, 1.0])
-                    @ _translation(0.5, 0.5)
+                small, sx, sy = _downscale(screen, scale_x, scale_y, response)
+                # small-image pixel -> screen px -> camera px -> ROI pixel
+                h_roi = (
+                    _translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0]) @ _translation(0.5, 0.5)
                 )
-                fine = cv2.warpPerspective(
-                    small,
-                    h_grid,
-                    (ss * size[0], ss * size[1]),
-                    flags=cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE,
+                warped = cv2.warpPerspective(
+                    small, h_roi, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                 )
-                # the sensor integrates over each pixel: an exact ss x ss box average
-                warped = cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
                 # colour cast: linear per-channel gains, so they commute with the resampling
-                gains = np.arange(256, dtype=np.float64)[:, None] * self.white_balance[None, :]
-                lut3 = np.clip(np.rint(gains), 0, 255).astype(np.uint8).reshape(1, 256, 3)
-                panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), lut3)
+                panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), self._cast_lut)
                 mask = np.zeros((size[1], size[0]), dtype=np.uint8)
                 cv2.fillConvexPoly(mask, _fixed(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
                 cv2.copyTo(panel, mask, layer)
@@ -542,9 +545,7 @@ class CameraModel:
         # lens distortion: pull the ideal layer into the raw pixels that see it
         g = self._grid_ideal
         m = self._grid_margin
-        near = (
-            (g[..., 0] >= x0 - m) & (g[..., 0] <= x1 + m) & (g[..., 1] >= y0 - m) & (g[..., 1] <= y1 + m)
-        )
+        near = (g[..., 0] >= x0 - m) & (g[..., 0] <= x1 + m) & (g[..., 1] >= y0 - m) & (g[..., 1] <= y1 + m)
         if not np.any(near):
             return
         raw = self._grid_raw[near]
@@ -553,16 +554,17 @@ class CameraModel:
         rx1, ry1 = min(w, int(raw[:, 0].max()) + _GRID + 1), min(h, int(raw[:, 1].max()) + _GRID + 1)
         mx = self._map[0][ry0:ry1, rx0:rx1] - np.float32(x0)
         my = self._map[1][ry0:ry1, rx0:rx1] - np.float32(y0)
-        layer_raw = cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        alpha_raw = cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        border = cv2.BORDER_CONSTANT
+        layer_raw = np.asarray(cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
+        alpha_raw = np.asarray(cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         _blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
 
     def _blur(self, img: ByteArray, eff: CameraEffects) -> ByteArray:
         """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img.
 
-        The resampling already blurs the panel slightly (variance <= 1/16 px**2 on top of the
-        pixel's own 1-px box), so the Gaussian applied here has
-        ``sigma**2 = defocus_sigma_px**2 - 1/16`` (none below 0.25 px).
+        The bilinear warp already blurs the panel (variance 1/6 px**2 on top of the pixel's own
+        1-px box), so the Gaussian applied here has ``sigma**2 = defocus_sigma_px**2 - 1/6``
+        (none below 0.41 px).
         """
         sigma = math.sqrt(max(0.0, eff.defocus_sigma_px**2 - _WARP_VARIANCE))
         length = eff.motion_blur_px
@@ -586,9 +588,7 @@ class CameraModel:
         cv2.filter2D(src, -1, line, dst=self._blur_a)
         return self._blur_a
 
-    def _add_noise(
-        self, img: ByteArray, eff: CameraEffects, out: ByteArray | None = None
-    ) -> ByteArray:
+    def _add_noise(self, img: ByteArray, eff: CameraEffects, out: ByteArray | None = None) -> ByteArray:
         """Signal-dependent Gaussian noise from a shifted slice of the precomputed bank.
 
         Writes into ``out`` if given, else into a new array (never into a work buffer).
@@ -627,15 +627,18 @@ def _fixed(pts: FloatArray) -> npt.NDArray[np.int32]:
 def _downscale(
     screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
 ) -> tuple[np.ndarray, float, float]:
-    """Apply the display response and halve ``screen`` while it stays above the target scale.
+    """Apply the display response and area-average ``screen`` to ~1 pixel per camera pixel.
 
-    Halvings are exact 2x2 area averages (fast). The response LUT (non-linear when oblique)
-    must act on screen pixels before light from neighbours mixes; it is applied at the first
-    level at most 4 times finer than the target, to keep it cheap.
+    The area average stands for the sensor's pixel integration (a 1-px box); with the bilinear
+    warp that follows, small features keep their place: the centroid of a 9-px square lands
+    < 0.03 px off (median, up to 0.07 px at 45 deg), against up to 0.15 px when warping from
+    a 2x image. Exact halvings (fast 2x2 averages) come first, then one general area resize.
+    The response LUT (non-linear when oblique) must act on screen pixels before light from
+    neighbours mixes; it is applied at the first level at most 4 times finer than the target.
 
     Args:
         screen: (H, W) uint8 screen frame.
-        target_x: Smallest wanted scale along x (grid px per screen px); at most 1 is useful.
+        target_x: Wanted scale along x (camera px per screen px at the panel's nearest point).
         target_y: Same along y.
         response: (256,) uint8 grey level the camera records for each screen value.
 
@@ -645,7 +648,8 @@ def _downscale(
     """
     full_h, full_w = screen.shape
     img, h, w = screen, full_h, full_w
-    tw, th = target_x * full_w, target_y * full_h
+    tw = max(2, min(full_w, round(target_x * full_w)))
+    th = max(2, min(full_h, round(target_y * full_h)))
     mapped = False
     while w % 2 == 0 and h % 2 == 0 and w // 2 >= tw and h // 2 >= th:
         if not mapped and w <= 4 * tw and h <= 4 * th:
@@ -654,6 +658,9 @@ def _downscale(
         img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     if not mapped:
         img = cv2.LUT(img, response)
+    if (tw, th) != (w, h):
+        w, h = min(w, tw), min(h, th)
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     return img, w / full_w, h / full_h
 
 
