@@ -30,7 +30,7 @@ def _points(arr: np.ndarray | None) -> list[list[float]] | None:
     return None if arr is None else [[round(float(u), 3), round(float(v), 3)] for u, v in arr]
 
 
-def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO = sys.stdout) -> int:
+def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO | None = None) -> int:
     """Write the screen frame for one packet and print its geometry as JSON.
 
     Args:
@@ -44,6 +44,7 @@ def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO
     Returns:
         0 on success.
     """
+    out = out or sys.stdout
     link_mode = Mode.parse(mode)
     renderer = FrameRenderer(mode=link_mode)
     packet = Packet(v=v, omega=omega, seq=seq if link_mode is Mode.DEFAULT else None)
@@ -81,7 +82,7 @@ def _result_record(name: str, result: RxResult) -> dict[str, Any]:
     }
 
 
-def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO = sys.stdout) -> int:
+def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO | None = None) -> int:
     """Decode image files in order, as frames of one video, one JSON line each.
 
     Args:
@@ -93,6 +94,7 @@ def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO =
     Returns:
         0 if every file was read, 1 if some could not be.
     """
+    out = out or sys.stdout
     intrinsics = None
     if camera is not None:
         from oisac.sensing.camera import load_camera_info
@@ -146,13 +148,14 @@ def link_bench(
     workers: int,
     distances: Sequence[float] | None = None,
     angles: Sequence[float] | None = None,
-    out: TextIO = sys.stdout,
+    out: TextIO | None = None,
 ) -> int:
     """Measure the link tables and write ``link_bench.json``, ``link_bench.png``, ``link_bench.md``.
 
     Returns:
         0 on success, 130 if interrupted (points finished so far are kept in the JSON).
     """
+    out = out or sys.stdout
     from tqdm import tqdm
 
     from oisac.experiments import link_bench as lb
@@ -184,8 +187,9 @@ def link_bench(
     return 0
 
 
-def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO = sys.stdout) -> int:
+def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None = None) -> int:
     """The main job for now: one frame through camera model and receiver, then the link table."""
+    out = out or sys.stdout
     from oisac.sensing.geometry import RelativePose
     from oisac.sim.camera_model import CameraEffects, CameraModel
 

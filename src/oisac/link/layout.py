@@ -193,6 +193,30 @@ class ScreenLayout:
         gap = clear - 0.5 * (self.module_x_px if horizontal else self.module_y_px)
         return np.concatenate([[gap], (edges[:-1] + edges[1:]) / 2, [length_px - gap]]) / length_px
 
+    @cached_property
+    def stripe_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Where to check the stripes: ``(points, white, prev, next)``.
+
+        ``points`` (N, 2) are the centres of every stripe and of the black gaps at both ends
+        of each edge, in screen pixels; ``white`` (N,) says which are white; ``prev`` and
+        ``next`` index the neighbouring pairs along each edge.
+        """
+        centres = self.marker_centres_px
+        pts, white, prev = [], [], []
+        start = 0
+        for i, j, count in self.edges:
+            a, b = centres[i], centres[j]
+            horizontal = bool(abs(b[0] - a[0]) > abs(b[1] - a[1]))
+            fr = self.stripe_fractions(count, float(np.hypot(*(b - a))), horizontal)
+            pts.append(a + fr[:, None] * (b - a))
+            w = np.zeros(fr.size, dtype=bool)
+            w[1:-1:2] = True
+            white.append(w)
+            prev.append(np.arange(start, start + fr.size - 1))
+            start += fr.size
+        p = np.concatenate(prev)
+        return np.concatenate(pts), np.concatenate(white), p, p + 1
+
     @property
     def edges(self) -> tuple[tuple[int, int, int], ...]:
         """The four striped edges as ``(first marker, second marker, stripe count)``."""

@@ -22,6 +22,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.markers import MarkerCandidate, find_candidates, find_screen, stripe_score
 from oisac.link.modulation import CellModem, FftModem
 from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.link.refine import diagonal_centres, refine_rings
 from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["Receiver", "RxResult", "RxStatus"]
@@ -41,7 +42,8 @@ class RxResult:
         points: (4, 2) marker centres A, B, C, D in raw image pixels, or None.
         packet: The accepted packet, or None.
         reason: Why there is no packet (empty when ``ok``).
-        timings: Seconds spent per stage (``gray``, ``search``, ``match``, ``demodulate``,
+        timings: Seconds spent per stage (``gray``, ``follow`` (re-fitting last frame's
+            markers), ``search`` (binarise and contours), ``match``, ``demodulate``,
             ``decode``, ``total``).
         tracked: The screen was found in the tracking window.
         contrast: White-black spread of the data cells in grey levels (0 if not decoded).
@@ -96,12 +98,13 @@ class Receiver:
         self._cells = CellModem(self.layout.cells_x, self.layout.cells_y)
         self._fft = FftModem()
         self._sample_screen = self._sample_points()
-        self._last: np.ndarray | None = None
+        self._last: np.ndarray | None = None  # last marker centres, (4, 2)
+        self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
-        self._last = None
+        self._last = self._rings = None
 
     def _sample_points(self) -> np.ndarray:
         lay = self.layout
@@ -147,14 +150,15 @@ class Receiver:
                 f"{self.intrinsics.width}x{self.intrinsics.height}"
             )
         timings = {"gray": time.perf_counter() - t0}
-        quad, tracked = None, False
-        if self._last is not None:
+        quad = self._follow(gray, timings)
+        tracked = quad is not None
+        if quad is None and self._last is not None:
             quad = self._search(gray, self._window(self._last, gray.shape), timings)
             tracked = quad is not None
         if quad is None:
             quad = self._search(gray, None, timings)
         if quad is None:
-            self._last = None
+            self._last = self._rings = None
             timings["total"] = time.perf_counter() - t0
             return RxResult("no_markers", None, None, "markers not found", timings)
         points, homography = quad
@@ -215,9 +219,58 @@ class Receiver:
             if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
                 continue
             self._last_size = float(np.mean([c.size for c in quad]))
-            points = np.array([c.refined_centre(gray, self.layout.marker_modules) for c in quad])
+            points = coarse
+            if all(c.quad is not None for c in quad):
+                outer = np.array([c.quad for c in quad])
+                rings = self._refine(gray, outer, (-1.25, 0.5))
+                if rings is not None:
+                    self._rings = rings
+                    points = diagonal_centres(rings)
             return points, self._homography(points)
         return None
+
+    def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
+        """Ring centre lines of the four markers, or None if any is unclear or does not settle.
+
+        A first pass over ``s_range`` finds the rings; narrower passes centred on them repeat
+        until no corner moves by more than 2% of a module (a window that held only part of
+        a ring pulls the fit towards its old place).
+        """
+        modules = self.layout.marker_modules
+        rings, ok = refine_rings(gray, quads, modules, s_range)
+        for _ in range(4):
+            if not ok.all():
+                return None
+            module = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2).min() / modules
+            new, ok = refine_rings(gray, rings, modules, (-0.6, 0.6))
+            moved = float(np.abs(new - rings).max())
+            rings = new
+            if moved < 0.02 * module and ok.all():
+                return rings
+        return None
+
+    def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> tuple[np.ndarray, np.ndarray] | None:
+        """Re-fit last frame's rings in place: no contours at all while the screen is steady."""
+        if self._rings is None:
+            return None
+        t = time.perf_counter()
+        try:
+            rings = self._refine(gray, self._rings, (-1.0, 1.0))
+            if rings is None:
+                return None
+            # the markers must keep their shape; a jump or a collapse means we lost them
+            old = np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2)
+            new = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2)
+            if np.abs(new / old - 1).max() > 0.25:
+                return None
+            points = diagonal_centres(rings)
+            h = self._homography(points)
+            if stripe_score(gray, h, self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+                return None
+            self._rings = rings
+            return points, h
+        finally:
+            timings["follow"] = time.perf_counter() - t
 
     def _homography(self, points: np.ndarray) -> np.ndarray:
         """Screen pixels -> ideal (undistorted) image pixels, from the four marker centres."""
