@@ -20,6 +20,7 @@ and JPEG-compressed.
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import cv2
@@ -292,6 +293,7 @@ class CameraModel:
         self._sigma = np.empty((h, w, 3), dtype=np.int16)
         self._noise = np.empty((h, w, 3), dtype=np.int16)
         self._noisy = np.empty((h, w, 3), dtype=np.uint8)
+        self._screen_cache: dict[tuple[object, ...], tuple[np.ndarray, float, float]] = {}
         self._blur_a = np.empty((h, w, 3), dtype=np.uint8)
         self._blur_b = np.empty((h, w, 3), dtype=np.uint8)
         lay = self.layout
@@ -429,6 +431,7 @@ class CameraModel:
         pose: RelativePose,
         effects: CameraEffects | None = None,
         background: np.ndarray | None = None,
+        screen_id: Hashable | None = None,
     ) -> CameraFrame:
         """Simulate one camera frame of ``screen`` shown by the leader at ``pose``.
 
@@ -439,6 +442,9 @@ class CameraModel:
             effects: Optical, display and sensor effects (defaults if None).
             background: (H, W, 3) uint8 BGR scene behind the screen (not modified); if None,
                 one from the bank, else mid-grey.
+            screen_id: Set it to a value that changes whenever ``screen``'s content does, to
+                reuse the screen's downscaled copy across frames (a video of a slowly moving
+                screen): scale and viewing angle are then rounded to 2% and 0.5 degrees.
 
         Returns:
             The image and its ground truth.
@@ -464,7 +470,7 @@ class CameraModel:
         hom = self._homography(plane)
         points = self._project(plane, lay.marker_centres_px)
         in_view = self._in_view(plane, theta)
-        self._draw_panel(img, screen, plane, hom, eff, theta)
+        self._draw_panel(img, screen, plane, hom, eff, theta, screen_id)
         img = self._blur(img, eff)
         # with JPEG the decoder allocates the result, so the noisy image can be a work buffer
         img = self._add_noise(img, eff, None if eff.jpeg_quality is None else self._noisy)
@@ -499,6 +505,7 @@ class CameraModel:
         hom: FloatArray,
         eff: CameraEffects,
         theta: float,
+        screen_id: Hashable | None = None,
     ) -> None:
         """Draw the bezel and the panel (or the panel's back) into ``img`` in place."""
         lay = self.layout
@@ -523,8 +530,7 @@ class CameraModel:
             panel3 = _clip_near(self._cam(plane, self._panel_px))
             if len(panel3) >= 3:
                 scale_x, scale_y = self._max_scale(plane, panel3)
-                response = np.clip(np.rint(eff.response(theta)), 0, 255).astype(np.uint8)
-                small, sx, sy = _downscale(screen, scale_x, scale_y, response)
+                small, sx, sy = self._small_screen(screen, scale_x, scale_y, eff, theta, screen_id)
                 # small-image pixel -> screen px -> camera px -> ROI pixel
                 h_roi = (
                     _translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0]) @ _translation(0.5, 0.5)
@@ -558,6 +564,33 @@ class CameraModel:
         layer_raw = np.asarray(cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         alpha_raw = np.asarray(cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         _blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
+
+    def _small_screen(
+        self,
+        screen: np.ndarray,
+        scale_x: float,
+        scale_y: float,
+        eff: CameraEffects,
+        theta: float,
+        screen_id: Hashable | None,
+    ) -> tuple[np.ndarray, float, float]:
+        """The screen in camera grey levels at about the camera's scale, cached by ``screen_id``."""
+        if screen_id is None:
+            response = np.clip(np.rint(eff.response(theta)), 0, 255).astype(np.uint8)
+            return _downscale(screen, scale_x, scale_y, response)
+        step = math.log(1.02)
+        qx = math.exp(round(math.log(scale_x) / step) * step)
+        qy = math.exp(round(math.log(scale_y) / step) * step)
+        qt = math.radians(round(math.degrees(theta) * 2) / 2)
+        key = (screen_id, qx, qy, qt, eff.black_level, eff.white_level, eff.display_gamma, eff.oblique)
+        hit = self._screen_cache.get(key)
+        if hit is None:
+            response = np.clip(np.rint(eff.response(qt)), 0, 255).astype(np.uint8)
+            hit = _downscale(screen, qx, qy, response)
+            if len(self._screen_cache) >= 4:
+                self._screen_cache.pop(next(iter(self._screen_cache)))
+            self._screen_cache[key] = hit
+        return hit
 
     def _blur(self, img: ByteArray, eff: CameraEffects) -> ByteArray:
         """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img.

@@ -1,0 +1,1 @@
+"""Follower control: the formation law, velocity smoother, plausibility gate and visibility checks."""

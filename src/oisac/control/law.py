@@ -1,0 +1,137 @@
+"""Formation control law of the follower (paper Sec. III.E, eq. control law).
+
+Frames: everything is in the follower frame F (x forward, y left, z up). The relative pose is
+``s = [x_l^f, y_l^f, gamma]`` (m, m, rad) with ``gamma = theta_l - theta_f``; velocities are
+``u = [v, omega]`` (m/s, rad/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from oisac.sim.kinematics import F_matrix, check_positive, check_vector, wrap_angle
+
+__all__ = ["Gains", "VelocityLimits", "control_law", "formation_error"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _positive(owner: str, obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        check_positive(f"{owner}.{name}", getattr(obj, name))
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal of the gain matrix ``K = diag(k1, k2, k3)`` (SPEC defaults, paper Sec. IV).
+
+    Attributes:
+        k1: Gain on ``eps_x``, 1/s.
+        k2: Gain on ``eps_y``, 1/s.
+        k3: Gain on ``eps_gamma``, 1/s.
+    """
+
+    k1: float = 0.5
+    k2: float = 0.75
+    k3: float = 0.5
+
+    def __post_init__(self) -> None:
+        _positive("Gains", self, ("k1", "k2", "k3"))
+
+    def matrix(self) -> FloatArray:
+        """``K`` as a (3, 3) float64 array."""
+        return np.diag([self.k1, self.k2, self.k3]).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class VelocityLimits:
+    """Velocity and acceleration bounds of both robots (paper Assumption 1, SPEC defaults).
+
+    Attributes:
+        v_max: Largest ``|v|``, m/s.
+        omega_max: Largest ``|omega|``, rad/s.
+        dv_max: Largest ``|v_dot|``, m/s^2.
+        domega_max: Largest ``|omega_dot|``, rad/s^2.
+    """
+
+    v_max: float = 0.6
+    omega_max: float = 0.2
+    dv_max: float = 0.5
+    domega_max: float = 0.2
+
+    def __post_init__(self) -> None:
+        _positive("VelocityLimits", self, ("v_max", "omega_max", "dv_max", "domega_max"))
+
+    @property
+    def velocity(self) -> FloatArray:
+        """``[v_max, omega_max]`` (m/s, rad/s)."""
+        return np.array([self.v_max, self.omega_max], dtype=np.float64)
+
+    @property
+    def accel(self) -> FloatArray:
+        """``[dv_max, domega_max]`` (m/s^2, rad/s^2)."""
+        return np.array([self.dv_max, self.domega_max], dtype=np.float64)
+
+
+_DEFAULT_GAINS = Gains()
+_DEFAULT_LIMITS = VelocityLimits()
+
+
+def formation_error(s: npt.ArrayLike, s_bar: npt.ArrayLike) -> FloatArray:
+    """Formation error ``eps = s - s_bar`` (paper Sec. III.E) with ``eps_gamma`` wrapped to ``(-pi, pi]``.
+
+    Args:
+        s: Relative pose ``[x_l^f, y_l^f, gamma]`` (m, m, rad), follower frame F.
+        s_bar: Desired relative pose, same units and frame.
+
+    Returns:
+        ``[eps_x, eps_y, eps_gamma]`` (m, m, rad), shape (3,).
+
+    Raises:
+        InputError: On a wrong shape or a non-finite value.
+    """
+    eps = check_vector("s", s, 3) - check_vector("s_bar", s_bar, 3)
+    eps[2] = wrap_angle(float(eps[2]))
+    return eps
+
+
+def control_law(
+    s: npt.ArrayLike,
+    s_bar: npt.ArrayLike,
+    u_l_hat: npt.ArrayLike,
+    gains: Gains = _DEFAULT_GAINS,
+    limits: VelocityLimits = _DEFAULT_LIMITS,
+) -> FloatArray:
+    """Follower velocity ``u_f = sigma H (K eps + F u_l_hat)``, saturated (paper eq. control law).
+
+    ``sigma = 1 / (x^2 + 1)``, ``H = [[1/sigma, x y, y], [0, x, 1]]`` with ``x = x_l^f``,
+    ``y = y_l^f`` taken from ``s``, ``K = diag(k1, k2, k3)`` and ``F = F(s)`` of the kinematics.
+    Afterwards ``v_f`` is clipped to ``[-v_max, v_max]`` and ``omega_f`` to
+    ``[-omega_max, omega_max]``, each on its own: this is the paper's "saturated at v_max,
+    omega_max" as fixed by SPEC. Acceleration limits are not applied here (see
+    :class:`oisac.control.smoother.VelocitySmoother`).
+
+    Args:
+        s: Relative pose ``[x_l^f, y_l^f, gamma]`` (m, m, rad), follower frame F.
+        s_bar: Desired relative pose, same units and frame.
+        u_l_hat: Leader velocity as received, ``[v_l, omega_l]`` (m/s, rad/s).
+        gains: ``K``.
+        limits: Saturation bounds (only ``v_max`` and ``omega_max`` are used).
+
+    Returns:
+        ``u_f = [v_f, omega_f]`` (m/s, rad/s), shape (2,).
+
+    Raises:
+        InputError: On a wrong shape or NaN/inf in any input.
+    """
+    rel = check_vector("s", s, 3)
+    u_hat = check_vector("u_l_hat", u_l_hat, 2)
+    eps = formation_error(rel, s_bar)
+    x, y = float(rel[0]), float(rel[1])
+    sigma = 1.0 / (x * x + 1.0)
+    h = np.array([[1.0 / sigma, x * y, y], [0.0, x, 1.0]], dtype=np.float64)
+    u_f = sigma * (h @ (gains.matrix() @ eps + F_matrix(rel) @ u_hat))
+    return np.clip(u_f, -limits.velocity, limits.velocity)

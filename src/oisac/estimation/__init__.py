@@ -1,0 +1,1 @@
+"""State estimation: a generic extended Kalman filter and the leader-velocity EKF of the benchmark."""

@@ -1,0 +1,1 @@
+"""Scenario files shipped with oisac (TOML, see :mod:`oisac.sim.scenario`)."""
