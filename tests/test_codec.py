@@ -159,3 +159,24 @@ def test_cell_modem_equaliser_undoes_neighbour_blur():
         plain_errors += int((plain.demodulate(seen.ravel())[0] != bits).sum())
         assert np.array_equal(sharp.demodulate(seen.ravel())[0], bits)
     assert plain_errors > 0
+
+
+@pytest.mark.parametrize("accel", [(-1, 0), (0, 1), (1, -1), (-1, -1)])
+def test_acceleration_state_round_trip(accel):
+    p = Packet(0.2, -0.1, 33, accel)
+    got = decode_default(encode_default(p, LIM), None, LIM)
+    assert got.accel == accel and got.seq == 33
+
+
+def test_invalid_acceleration_code_is_rejected():
+    bits = encode_default(Packet(0.2, -0.1, 33), LIM)
+    payload = bytearray(np.packbits(bits[:40]).tobytes())
+    payload[4] |= 0b1000  # a_v = 0b10, no valid state
+    info = bytes(payload) + crc24(bytes(payload)).to_bytes(3, "big")
+    import reedsolo
+
+    coded = bytes(reedsolo.RSCodec(4, nsize=12).encode(info))
+    with pytest.raises(DecodeError, match="acceleration"):
+        decode_default(np.unpackbits(np.frombuffer(coded, np.uint8)), None, LIM)
+    with pytest.raises(InputError, match="accel"):
+        Packet(0.1, 0.0, 1, (2, 0)).check(LIM, Mode.DEFAULT)

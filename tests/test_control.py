@@ -416,3 +416,19 @@ def test_gate_bound_grows_over_a_gap_in_the_packets():
     gate2.step(None)  # one period without data: bound 2 * 0.25 m/s
     assert gate2.step([-0.1, 0.0]).tolist() == [0.5, 0.0]
     assert gate2.rejected == 1
+
+
+def test_smoother_brakes_at_decel_but_accelerates_at_accel():
+    from oisac.control.smoother import VelocitySmoother
+
+    sm = VelocitySmoother((0.5, 0.2), 0.1, decel=(1.0, 0.2))
+    for _ in range(6):
+        sm.step([0.6, 0.0])
+    assert sm.current.tolist() == pytest.approx([0.3, 0.0])  # 6 steps of 0.05
+    assert sm.step([0.0, 0.0]).tolist() == pytest.approx([0.2, 0.0])  # braking: 0.1 per step
+    # moving away from zero on the other side is acceleration again
+    sm.reset([0.05, 0.0])
+    assert sm.step([-0.6, 0.0]).tolist() == pytest.approx([-0.05, 0.0])  # crosses zero: braking bound 0.1
+    assert sm.step([-0.6, 0.0]).tolist() == pytest.approx([-0.1, 0.0])  # then accelerating: 0.05
+    with pytest.raises(InputError, match="decel"):
+        VelocitySmoother((0.5, 0.2), 0.1, decel=(0.4, 0.2))

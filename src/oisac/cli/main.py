@@ -216,6 +216,120 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None
     return link_bench(frames, out_dir, seed, workers, out=out)
 
 
+def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = None) -> int:
+    """Run every scenario for both followers and write the report (the main job).
+
+    Returns:
+        0 on success, 130 if interrupted (finished stages are kept in ``metrics.json``).
+    """
+    out = out or sys.stdout
+    from tqdm import tqdm
+
+    from oisac.experiments.report import run_experiments
+
+    bars: dict[str, Any] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[stage] = tqdm(
+                total=total, desc=stage, file=sys.stderr, unit="run" if total < 500 else "frame"
+            )
+        bar.update(done - bar.n)
+
+    try:
+        metrics = run_experiments(out_dir, quick=quick, workers=workers, progress=progress)
+    except KeyboardInterrupt:
+        print(f"interrupted; finished stages are in {out_dir / 'metrics.json'}", file=sys.stderr)
+        return 130
+    finally:
+        for bar in bars.values():
+            bar.close()
+    for goal in metrics["goals"]:
+        print(f"{'MET ' if goal['met'] else 'NOT '} {goal['goal']}: {goal['measured']}", file=out)
+    print(
+        f"wrote {out_dir / 'report.md'} and {out_dir / 'metrics.json'} in {metrics['elapsed_s']:.0f} s",
+        file=out,
+    )
+    return 0
+
+
+def run(
+    scenario: str,
+    follower: str,
+    out_dir: Path,
+    seed: int | None = None,
+    video: Path | None = None,
+    out: TextIO | None = None,
+) -> int:
+    """Run one scenario (a TOML file or a built-in name) and write its log.
+
+    Writes ``<name>_<follower>.csv`` (10 Hz: truth, measurements, packets, commands),
+    ``<name>_<follower>_frames.csv`` and ``<name>_<follower>.json`` (summary), and with
+    ``video`` an MP4 of the follower's camera with the detected points drawn.
+    """
+    out = out or sys.stdout
+    from oisac.experiments.report import write_log_csv
+    from oisac.sim.runner import RunLog, simulate, summary
+    from oisac.sim.scenario import builtin_scenarios, load_scenario
+
+    known = builtin_scenarios()
+    sc = known[scenario] if scenario in known else load_scenario(scenario)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = out_dir / f"{sc.name}_{follower}"
+    writer = None
+    hook = None
+    if video is not None:
+        fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+        writer = cv2.VideoWriter(str(video), fourcc, sc.camera.fps, (640, 480))
+        if not writer.isOpened():
+            raise OisacError(f"cannot write video {video}")
+
+        def hook(t: float, image: np.ndarray, result: RxResult) -> None:
+            frame_img = image.copy()
+            if result.points is not None:
+                for (u, v), name in zip(result.points, "ABCD", strict=True):
+                    cv2.circle(frame_img, (round(u), round(v)), 4, (0, 0, 255), 1, cv2.LINE_AA)
+                    cv2.putText(
+                        frame_img,
+                        name,
+                        (round(u) + 5, round(v) - 5),
+                        cv2.FONT_HERSHEY_SIMPLEX,
+                        0.4,
+                        (0, 0, 255),
+                        1,
+                    )
+            label = f"t={t:5.2f}s {result.status}" + (
+                "" if result.packet is None else f" v={result.packet.v:+.3f} w={result.packet.omega:+.3f}"
+            )
+            cv2.putText(frame_img, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1)
+            writer.write(frame_img)
+
+    log = RunLog(sc, follower)
+    try:
+        log = simulate(sc, follower, seed=seed, all_frames=video is not None, frame_hook=hook, log=log)
+    except KeyboardInterrupt:
+        print("interrupted; writing the log so far", file=sys.stderr)
+        return_code = 130
+    else:
+        return_code = 0
+    finally:
+        if writer is not None:
+            writer.release()
+    write_log_csv(log, stem.with_suffix(".csv"))
+    with open(f"{stem}_frames.csv", "w") as fh:
+        if log.frames:
+            fh.write(",".join(log.frames[0]) + "\n")
+            for fr in log.frames:
+                fh.write(",".join(f"{v:.6g}" for v in fr.values()) + "\n")
+    info = summary(log) if log.rows else {}
+    stem.with_suffix(".json").write_text(json.dumps(info, indent=1, default=float))
+    print(json.dumps(info, default=float), file=out)
+    return return_code
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
@@ -244,6 +358,19 @@ def _parser() -> argparse.ArgumentParser:
         if name == "link-bench":
             b.add_argument("--distances", type=float, nargs="+", help="metres (default 0.5 ... 3.0)")
             b.add_argument("--angles", type=float, nargs="+", help="degrees (default 0 ... 60)")
+    e = sub.add_parser(
+        "experiments", help="every scenario, both followers: report, plots, metrics (the main job)"
+    )
+    e.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
+    e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
+    e.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+
+    r = sub.add_parser("run", help="run one scenario and write its log")
+    r.add_argument("scenario", help="a scenario TOML file or a built-in name (circle, braking, u_shape, ...)")
+    r.add_argument("--follower", choices=["oisac", "ekf"], default="oisac")
+    r.add_argument("--out", type=Path, default=Path("out"))
+    r.add_argument("--seed", type=int)
+    r.add_argument("--video", type=Path, help="MP4 of the follower's camera with detections")
     return p
 
 
@@ -257,6 +384,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return decode(args.images, args.mode, args.camera)
         if args.command == "link-bench":
             return link_bench(args.frames, args.out, args.seed, args.workers, args.distances, args.angles)
+        if args.command == "experiments":
+            return experiments(args.out, args.quick, args.workers)
+        if args.command == "run":
+            return run(args.scenario, args.follower, args.out, args.seed, args.video)
         return demo(args.out, args.frames, args.seed, args.workers)
     except OisacError as err:
         print(f"oisac: error: {err}", file=sys.stderr)

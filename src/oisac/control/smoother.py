@@ -26,21 +26,33 @@ class VelocitySmoother:
 
     The state is the last command; it starts at ``(0, 0)``.
 
+    With ``decel`` set, a component moving towards zero (braking) may change by up to
+    ``decel_i * dt`` instead: the paper's symmetric limit is ``decel = accel``. Braking harder
+    than the leader lets a follower that learns of the leader's braking late make up the
+    delay (the shortfall then grows with the delay squared, not with the speed).
+
     Args:
         accel: ``a = [dv_des, domega_des]`` (m/s^2, rad/s^2), positive.
         dt: Step period ``1 / f_v``, seconds, positive.
+        decel: Braking limit per component (>= ``accel``), or None for ``accel``.
 
     Raises:
         InputError: On a wrong shape or a non-positive or non-finite value.
     """
 
-    def __init__(self, accel: npt.ArrayLike = (0.5, 0.2), dt: float = 0.1) -> None:
+    def __init__(
+        self, accel: npt.ArrayLike = (0.5, 0.2), dt: float = 0.1, decel: npt.ArrayLike | None = None
+    ) -> None:
         a = check_vector("accel", accel, 2)
         if np.any(a <= 0.0):
             raise InputError(f"accel must be positive, got {a.tolist()}")
+        d = a if decel is None else check_vector("decel", decel, 2)
+        if np.any(d < a):
+            raise InputError(f"decel must be at least accel, got {d.tolist()} < {a.tolist()}")
         self._accel = a
         self._dt = check_positive("dt", dt)
         self._step = a * self._dt
+        self._brake = d * self._dt
         self._current = np.zeros(2, dtype=np.float64)
 
     @property
@@ -78,7 +90,11 @@ class VelocitySmoother:
         """
         t = check_vector("target", target, 2)
         c = self._current
-        up = np.minimum(t, c + self._step)
-        down = np.maximum(t, c - self._step)
+        # braking: the change points towards zero
+        braking = (np.sign(t - c) == -np.sign(c)) & (c != 0)
+        rise = np.where(braking & (c < 0), self._brake, self._step)
+        fall = np.where(braking & (c > 0), self._brake, self._step)
+        up = np.minimum(t, c + rise)
+        down = np.maximum(t, c - fall)
         self._current = np.where(t > c, up, down)
         return self._current.copy()

@@ -1,7 +1,7 @@
 """Channel coding: packets to the bits a frame carries, and back.
 
 Default mode: a 40-bit payload ``[version:2][auth:1][reserved:1][seq:12][v:10][omega:10]
-[reserved:4]``, a 24-bit check (CRC-24 now; the field a truncated MAC will fill when a key
+[a_v:2][a_omega:2]`` (acceleration states, two's complement -1/0/+1), a 24-bit check (CRC-24 now; the field a truncated MAC will fill when a key
 is configured), Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is
 rejected unless it happens to pass both the Reed-Solomon decoder and the CRC.
 
@@ -53,7 +53,8 @@ def _payload(packet: Packet, limits: VelocityLimits) -> bytes:
     word = (word << SEQ_BITS) | seq
     word = (word << DEFAULT_VALUE_BITS) | qv
     word = (word << DEFAULT_VALUE_BITS) | qw
-    word <<= 4  # reserved
+    word = (word << 2) | (packet.accel[0] & 0b11)
+    word = (word << 2) | (packet.accel[1] & 0b11)
     return word.to_bytes(_PAYLOAD_BYTES, "big")
 
 
@@ -108,7 +109,12 @@ def decode_default(bits: np.ndarray, byte_confidence: np.ndarray | None, limits:
 
 def _parse(payload: bytes, limits: VelocityLimits) -> Packet:
     word = int.from_bytes(payload, "big")
-    reserved_low = word & 0xF
+    accel = []
+    for shift in (2, 0):
+        code = (word >> shift) & 0b11
+        if code == 0b10:
+            raise DecodeError("invalid acceleration state")
+        accel.append(-1 if code == 0b11 else code)
     word >>= 4
     qw = word & ((1 << DEFAULT_VALUE_BITS) - 1)
     word >>= DEFAULT_VALUE_BITS
@@ -122,12 +128,13 @@ def _parse(payload: bytes, limits: VelocityLimits) -> Packet:
         raise DecodeError(f"unknown packet version {version}")
     if flags & 0b10:
         raise DecodeError("authenticated packet but no key is configured")
-    if flags & 0b01 or reserved_low:
+    if flags & 0b01:
         raise DecodeError("reserved bits set")
     return Packet(
         v=dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS),
         omega=dequantise(qw, limits.omega_max, DEFAULT_VALUE_BITS),
         seq=seq,
+        accel=(accel[0], accel[1]),
     )
 
 

@@ -63,11 +63,15 @@ class Packet:
         v: Leader linear velocity, m/s (leader frame, forward positive).
         omega: Leader angular velocity, rad/s (counter-clockwise positive).
         seq: Sequence number (default mode, 0..4095), or None in paper mode.
+        accel: The leader's acceleration state ``(a_v, a_omega)``, each -1 (braking or turning
+            down at its limit), 0 (steady) or +1 (default mode only; paper mode sends none),
+            so that the follower can extrapolate the velocity over the link's known delay.
     """
 
     v: float
     omega: float
     seq: int | None = None
+    accel: tuple[int, int] = (0, 0)
 
     def check(self, limits: VelocityLimits, mode: Mode) -> None:
         """Raise InputError unless the packet can be sent in ``mode`` within ``limits``."""
@@ -84,10 +88,16 @@ class Packet:
                 raise InputError(f"default mode needs an integer seq, got {self.seq!r}")
             if not 0 <= self.seq < SEQ_MODULUS:
                 raise InputError(f"seq={self.seq} is outside [0, {SEQ_MODULUS - 1}]")
+        if len(self.accel) != 2 or any(a not in (-1, 0, 1) for a in self.accel):
+            raise InputError(f"accel must be two values from -1, 0, 1, got {self.accel!r}")
 
     def as_dict(self) -> dict[str, float | int | None]:
         """JSON-ready form ``{"v", "omega", "seq"}``."""
         return {"v": self.v, "omega": self.omega, "seq": self.seq}
+
+    def as_json(self) -> dict[str, object]:
+        """Like :meth:`as_dict`, with ``accel``."""
+        return {**self.as_dict(), "accel": list(self.accel)}
 
 
 SEQ_BITS = 12

@@ -54,12 +54,14 @@ class Message:
         t_pub: Publication time, seconds.
         v: Leader linear velocity, m/s.
         omega: Leader angular velocity, rad/s.
+        accel: Leader acceleration state ``(a_v, a_omega)`` in -1/0/+1.
     """
 
     seq: int
     t_pub: float
     v: float
     omega: float
+    accel: tuple[int, int] = (0, 0)
 
 
 class DisplayPipeline:
@@ -112,10 +114,10 @@ class DisplayPipeline:
             msg = self._batch.popleft()
             self._busy = (msg, self._free_at + self.settings.t_tx)
 
-    def publish(self, t: float, v: float, omega: float) -> Message:
-        """Publish the leader's velocity at time ``t``; returns the message."""
+    def publish(self, t: float, v: float, omega: float, accel: tuple[int, int] = (0, 0)) -> Message:
+        """Publish the leader's velocity (and acceleration state) at time ``t``; returns the message."""
         self.advance(t)
-        msg = Message(self._count, t, float(v), float(omega))
+        msg = Message(self._count, t, float(v), float(omega), accel)
         self._count += 1
         self._socket.append(msg)
         self.advance(t)

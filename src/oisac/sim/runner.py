@@ -44,7 +44,7 @@ __all__ = ["RunLog", "simulate"]
 SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the base's lag)
 CONTROL_DT = 0.1  # s, the paper's control period
 BASE_LAG = 0.05  # s, the follower base's velocity response time constant
-SHAKE_HZ, SHAKE_DECAY = 6.0, 0.3  # body-shake frequency (Hz) and decay time (s)
+SHAKE_HZ, SHAKE_DECAY = 6.0, 0.4  # body-shake frequency (Hz) and decay time (s)
 FOLLOWERS = ("oisac", "ekf")
 
 
@@ -98,6 +98,14 @@ def _camera_view(s: np.ndarray, yaw: float, mount: Mount) -> RelativePose:
     return RelativePose(mount.d_f + c * px - sn * py, sn * px + c * py, float(s[2]) - yaw)
 
 
+def _extrapolate(u: np.ndarray, state: tuple[int, int], step: np.ndarray) -> np.ndarray:
+    """Move ``u`` by ``state * step`` per component, not past zero when slowing down."""
+    out = u + np.array(state, dtype=np.float64) * step
+    slowing = np.array(state) * np.sign(u) < 0
+    crossed = np.sign(out) != np.sign(u)
+    return np.asarray(np.where(slowing & crossed, 0.0, out), dtype=np.float64)
+
+
 def _profile_target(scenario: Scenario, t: float) -> tuple[float, float, np.ndarray]:
     _, seg = scenario.segment_at(t)
     return seg.v, seg.omega, np.array(seg.s_bar, dtype=np.float64)
@@ -111,6 +119,7 @@ def simulate(
     seed: int | None = None,
     all_frames: bool = False,
     frame_hook: Callable[[float, np.ndarray, RxResult], None] | None = None,
+    log: RunLog | None = None,
 ) -> RunLog:
     """Run one scenario in closed loop.
 
@@ -124,6 +133,7 @@ def simulate(
             on its newest frame, so the others change nothing but the receiver's tracking
             history), which makes a run three times faster at 30 fps.
         frame_hook: Called with ``(t, image, result)`` for every decoded frame (videos).
+        log: A log to fill (the caller keeps what was recorded if the run is interrupted).
 
     Returns:
         The run's log.
@@ -145,14 +155,15 @@ def simulate(
     limits = VelocityLimits()
     gains = Gains()
     accel = np.array([limits.dv_max, limits.domega_max])
-    smoother = VelocitySmoother(accel, CONTROL_DT)
+    smoother = VelocitySmoother(accel, CONTROL_DT, decel=(max(fs.brake_decel, accel[0]), accel[1]))
     gate = PlausibilityGate(5, accel, CONTROL_DT)
     ekf = None
     if follower == "ekf":
         ekf_settings = ekf_settings or LeaderEkfSettings()
         ekf = LeaderEkf(ekf_settings, scenario.s0)
     shake = _Shake(scenario.camera.shake, rng)
-    log = RunLog(scenario, follower, ekf_settings=ekf_settings if follower == "ekf" else None)
+    log = log or RunLog(scenario, follower)
+    log.ekf_settings = ekf_settings if follower == "ekf" else None
 
     follower_pose = np.zeros(3)
     leader_pose = world_leader(follower_pose, scenario.s0)
@@ -172,7 +183,12 @@ def simulate(
     for k in range(n_steps + 1):
         t = k * SUBSTEP
         if t >= next_pub - 1e-9:
-            pipeline.publish(t, float(u_leader[0]), float(u_leader[1]))
+            gap = np.array(_profile_target(scenario, t)[:2]) - u_leader
+            state = (
+                int(np.sign(gap[0])) if abs(gap[0]) > 1e-6 else 0,
+                int(np.sign(gap[1])) if abs(gap[1]) > 1e-6 else 0,
+            )
+            pipeline.publish(t, float(u_leader[0]), float(u_leader[1]), state)
             next_pub += pub_every
         frame_now = t >= next_frame - 1e-9
         if frame_now:
@@ -189,6 +205,7 @@ def simulate(
                         v=float(np.clip(msg.v, -limits.v_max, limits.v_max)),
                         omega=float(np.clip(msg.omega, -limits.omega_max, limits.omega_max)),
                         seq=msg.seq % SEQ_MODULUS if mode is Mode.DEFAULT else None,
+                        accel=msg.accel if mode is Mode.DEFAULT else (0, 0),
                     )
                     screens = {msg.seq: renderer.render(packet)}
                 screen = screens[msg.seq]
@@ -227,7 +244,7 @@ def simulate(
             u_hat_meas = None
             frame_ok = False
             if newest is not None and newest[0] > t - CONTROL_DT - 1e-9:
-                _, result = newest
+                t_frame, result = newest
                 est = None
                 if result.points is not None:  # pose only for the frame the control step uses
                     est = estimate_pose(
@@ -239,6 +256,13 @@ def simulate(
                     frame_ok = True
                 if result.packet is not None:
                     u_hat_meas = np.array([result.packet.v, result.packet.omega])
+                    if fs.predict:
+                        # the packet is as old as the display pipeline plus the frame's age, and
+                        # the command acts half a period later, through the base's lag: carry
+                        # the leader's velocity forward over all of it at its stated acceleration
+                        age = scenario.t_tx + 0.5 / scenario.f_pub + (t - t_frame)
+                        lead = age + 0.5 * CONTROL_DT + BASE_LAG
+                        u_hat_meas = _extrapolate(u_hat_meas, result.packet.accel, accel * lead)
             if ekf is not None:
                 ekf.predict(u_base, CONTROL_DT)
                 if frame_ok and s_meas is not None:

@@ -13,7 +13,7 @@ A scenario file (see ``scenarios/`` in the repository, or :func:`builtin_scenari
     s_bar = [0.75, 0.0, 0.5236]     # desired pose in F during the segment
 
     [display]                       # optional: f_pub (Hz), t_tx (s), queue_size
-    [follower]                      # optional: smoother (bool), hold_time (s), estimator
+    [follower]                      # optional: smoother, hold_time (s), estimator, mode, brake_decel
     [camera]                        # optional: fps, jpeg (bool), shake (rad per m/s^2)
 
 Every value is checked; an error names the file, the field and the allowed range.
@@ -62,12 +62,18 @@ class FollowerSettings:
             commanding a stop (the paper keeps it; its follower then stops).
         estimator: Pose estimator, ``"planar"`` (oisac) or ``"paper"``.
         mode: Link mode, ``"default"`` or ``"paper"``.
+        brake_decel: The smoother's braking limit, m/s^2 (the paper's symmetric smoother: 0.5,
+            the acceleration limit; oisac brakes at up to 1.0).
+        predict: Extrapolate the received velocity over the link's delay with the leader's
+            transmitted acceleration state (default mode only).
     """
 
     smoother: bool = True
     hold_time: float = 0.5
     estimator: str = "planar"
     mode: str = "default"
+    brake_decel: float = 1.0
+    predict: bool = True
 
 
 @dataclass(frozen=True)
@@ -84,7 +90,7 @@ class CameraSettings:
 
     fps: float = 30.0
     jpeg: bool = False
-    shake: float = 0.004
+    shake: float = 0.015
     exposure: float = 0.012
 
 
@@ -243,7 +249,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     disp = top.sub("display")
     disp.check_keys({"f_pub", "t_tx", "queue_size"})
     fol = top.sub("follower")
-    fol.check_keys({"smoother", "hold_time", "estimator", "mode"})
+    fol.check_keys({"smoother", "hold_time", "estimator", "mode", "brake_decel", "predict"})
     cam = top.sub("camera")
     cam.check_keys({"fps", "jpeg", "shake", "exposure"})
     description = data.get("description", "")
@@ -264,11 +270,13 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             hold_time=fol.number("hold_time", 0.5, 0.0, 60.0),
             estimator=fol.choice("estimator", "planar", ("planar", "paper")),
             mode=fol.choice("mode", "default", ("default", "paper")),
+            brake_decel=fol.number("brake_decel", 1.0, 0.5, 5.0),
+            predict=fol.boolean("predict", True),
         ),
         camera=CameraSettings(
             fps=cam.number("fps", 30.0, 1.0, 240.0),
             jpeg=cam.boolean("jpeg", False),
-            shake=cam.number("shake", 0.004, 0.0, 1.0),
+            shake=cam.number("shake", 0.015, 0.0, 1.0),
             exposure=cam.number("exposure", 0.012, 0.0, 0.2),
         ),
     )

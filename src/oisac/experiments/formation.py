@@ -1,0 +1,213 @@
+"""The paper's formation experiments in the closed-loop simulator, both followers side by side.
+
+Each function runs scenarios through :func:`oisac.sim.runner.simulate` and reduces the logs to
+the numbers SPEC defines (formation error from ground truth, braking distance, information
+age, display delay). :func:`run_all` runs everything the report needs.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from oisac.estimation.leader import LeaderEkfSettings
+from oisac.sim.display import DisplayPipeline, DisplaySettings
+from oisac.sim.runner import RunLog, simulate
+from oisac.sim.scenario import Scenario, builtin_scenarios
+
+__all__ = [
+    "PAPER_TABLE_III",
+    "braking_distance",
+    "braking_sweep",
+    "display_delay_table",
+    "information_age",
+    "segment_errors",
+    "steady_errors",
+    "tune_ekf",
+]
+
+PAPER_TABLE_III = {1: 0.06, 10: 0.67, 20: 1.38, 30: 2.03, 40: 2.55, 50: 3.21}
+BRAKING_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+EKF_GRID_Q = (1e-4, 1e-3, 1e-2, 1e-1)  # q_v = q_omega candidates, (m/s^2)^2/Hz and (rad/s^2)^2/Hz
+EKF_GRID_R = ((0.005, 0.01), (0.02, 0.04))  # (r_xy m, r_gamma rad) candidates
+
+
+def steady_errors(log: RunLog, after: float) -> dict[str, float]:
+    """Largest and RMS true formation errors from ``after`` seconds on."""
+    t = log.column("t")
+    sel = t >= after
+    out = {}
+    for name in ("eps_x", "eps_y", "eps_gamma"):
+        col = log.column(name)[sel]
+        out[f"{name}_max_abs"] = float(np.abs(col).max())
+        out[f"{name}_rms"] = float(np.sqrt(np.mean(col**2)))
+    return out
+
+
+def segment_errors(log: RunLog, skip: float = 0.0) -> list[dict[str, float]]:
+    """RMS of the true formation error per leader segment (first ``skip`` seconds left out)."""
+    t = log.column("t")
+    start = 0.0
+    out = []
+    for k, seg in enumerate(log.scenario.segments):
+        end = start + seg.duration
+        sel = (t >= start + (skip if k == 0 else 0.0)) & (t < end)
+        row: dict[str, float] = {"segment": k, "start": start, "end": end}
+        for name in ("eps_x", "eps_y", "eps_gamma"):
+            col = log.column(name)[sel]
+            row[f"{name}_rms"] = float(np.sqrt(np.mean(col**2))) if col.size else math.nan
+        out.append(row)
+        start = end
+    return out
+
+
+def braking_distance(log: RunLog) -> float:
+    """Largest shortfall of the true x below its set-point after the leader's braking moment.
+
+    The braking moment is the start of the last segment (the leader's command drops to 0).
+    """
+    t = log.column("t")
+    t_brake = sum(seg.duration for seg in log.scenario.segments[:-1])
+    sel = t >= t_brake
+    shortfall = log.column("x_bar")[sel] - log.column("x")[sel]
+    return float(max(0.0, shortfall.max()))
+
+
+def information_age(log: RunLog, column: str = "v_hat") -> list[float]:
+    """Seconds from each change of the leader's command to the first control step using it.
+
+    A control step "uses" the change when the follower's leader velocity (``v_hat`` or
+    ``omega_hat``) has moved by more than a quarter of the change towards the new value.
+    """
+    t = log.column("t")
+    actual = log.column("v_l" if column == "v_hat" else "omega_l")
+    used = log.column(column)
+    ages = []
+    start = 0.0
+    segs = log.scenario.segments
+    for prev, seg in itertools.pairwise(segs):
+        start += prev.duration
+        old = prev.v if column == "v_hat" else prev.omega
+        new = seg.v if column == "v_hat" else seg.omega
+        if abs(new - old) < 1e-9:
+            continue
+        moving = np.nonzero((t >= start) & (np.abs(actual - old) > 1e-3))[0]
+        if moving.size == 0:
+            continue
+        t_change = t[moving[0]]
+        seen = np.nonzero((t >= t_change) & (np.sign(new - old) * (used - old) > 0.25 * abs(new - old)))[0]
+        ages.append(float(t[seen[0]] - t_change) if seen.size else math.inf)
+    return ages
+
+
+def display_delay_table(
+    queue_sizes: Sequence[int] = (1, 10, 20, 30, 40, 50), seconds: float = 120.0
+) -> list[dict[str, float]]:
+    """Mean display delay against queue size (paper Table III: f_pub 20 Hz, T_tx 60 ms)."""
+    rows = []
+    for n in queue_sizes:
+        settings = DisplaySettings(f_pub=20.0, t_tx=0.060, queue_size=n)
+        pipe = DisplayPipeline(settings)
+        for k in range(int(seconds * settings.f_pub)):
+            pipe.publish(k / settings.f_pub, 0.0, 0.0)
+        delays = np.array(pipe.delays[len(pipe.delays) // 4 :])
+        paper = PAPER_TABLE_III.get(n)
+        rows.append(
+            {
+                "queue_size": n,
+                "mean_delay_s": float(delays.mean()),
+                "p95_delay_s": float(np.percentile(delays, 95)),
+                "paper_s": math.nan if paper is None else paper,
+                "rel_diff": math.nan if paper is None else float(delays.mean() / paper - 1),
+            }
+        )
+    return rows
+
+
+def _run(args: tuple[Scenario, str, LeaderEkfSettings | None, int]) -> RunLog:
+    scenario, follower, ekf, seed = args
+    return simulate(scenario, follower, ekf_settings=ekf, seed=seed)
+
+
+def run_many(
+    jobs: Sequence[tuple[Scenario, str, LeaderEkfSettings | None, int]],
+    workers: int,
+    progress: Callable[[int], object] | None = None,
+) -> list[RunLog]:
+    """Run simulations (in ``workers`` processes); results in job order."""
+    if workers <= 1:
+        out = []
+        for job in jobs:
+            out.append(_run(job))
+            if progress is not None:
+                progress(1)
+        return out
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        out = []
+        for log in pool.map(_run, jobs):
+            out.append(log)
+            if progress is not None:
+                progress(1)
+        return out
+
+
+def tune_ekf(
+    workers: int = 1, progress: Callable[[int], object] | None = None
+) -> tuple[LeaderEkfSettings, list[dict[str, Any]]]:
+    """Grid search of the EKF follower's noise settings on the calibration scenario.
+
+    The objective is the RMS of the true formation error (x and y in metres, gamma in
+    radians, summed) over the whole calibration run; the calibration scenario is used for
+    nothing else.
+
+    Returns:
+        The best settings and one row per grid point.
+    """
+    calib = builtin_scenarios()["calibration"]
+    grid = [
+        LeaderEkfSettings(q_v=q, q_omega=q, r_xy=r_xy, r_gamma=r_g)
+        for q in EKF_GRID_Q
+        for r_xy, r_g in EKF_GRID_R
+    ]
+    logs = run_many([(calib, "ekf", g, calib.seed) for g in grid], workers, progress)
+    rows = []
+    for g, log in zip(grid, logs, strict=True):
+        cost = sum(float(np.sqrt(np.mean(log.column(c) ** 2))) for c in ("eps_x", "eps_y", "eps_gamma"))
+        rows.append({**asdict(g), "cost": cost})
+    best = grid[int(np.argmin([r["cost"] for r in rows]))]
+    return best, rows
+
+
+def braking_sweep(
+    ekf: LeaderEkfSettings,
+    levels: Sequence[float] = BRAKING_LEVELS,
+    trials: int = 10,
+    workers: int = 1,
+    progress: Callable[[int], object] | None = None,
+) -> list[dict[str, Any]]:
+    """Braking distance per leader speed, ``trials`` seeds each, both followers."""
+    base = builtin_scenarios()["braking"]
+    jobs = []
+    for v in levels:
+        first = base.segments[0]
+        sc = base.with_(segments=(type(first)(first.duration, v, 0.0, first.s_bar), *base.segments[1:]))
+        for follower in ("oisac", "ekf"):
+            jobs += [(sc, follower, ekf if follower == "ekf" else None, 1000 + k) for k in range(trials)]
+    logs = run_many(jobs, workers, progress)
+    rows = []
+    for (sc, follower, _, seed), log in zip(jobs, logs, strict=True):
+        rows.append(
+            {
+                "v_l": sc.segments[0].v,
+                "follower": follower,
+                "seed": seed,
+                "braking_distance_m": braking_distance(log),
+            }
+        )
+    return rows
