@@ -82,27 +82,23 @@ def braking_distance(log: RunLog) -> float:
 def information_age(log: RunLog, column: str = "v_hat") -> list[float]:
     """Seconds from each change of the leader's command to the first control step using it.
 
-    A control step "uses" the change when the follower's leader velocity (``v_hat`` or
-    ``omega_hat``) has moved by more than a quarter of the change towards the new value.
+    The leader starts changing its velocity at the segment boundary; a control step "uses"
+    the change when the follower's leader velocity (``v_hat`` or ``omega_hat``) has moved
+    by more than a quarter of the change towards the new value. The resolution is the
+    control period (0.1 s).
     """
     t = log.column("t")
-    actual = log.column("v_l" if column == "v_hat" else "omega_l")
     used = log.column(column)
     ages = []
     start = 0.0
-    segs = log.scenario.segments
-    for prev, seg in itertools.pairwise(segs):
+    for prev, seg in itertools.pairwise(log.scenario.segments):
         start += prev.duration
         old = prev.v if column == "v_hat" else prev.omega
         new = seg.v if column == "v_hat" else seg.omega
-        if abs(new - old) < 1e-9:
+        if abs(new - old) < 1e-9 or start > t[-1]:
             continue
-        moving = np.nonzero((t >= start) & (np.abs(actual - old) > 1e-3))[0]
-        if moving.size == 0:
-            continue
-        t_change = t[moving[0]]
-        seen = np.nonzero((t >= t_change) & (np.sign(new - old) * (used - old) > 0.25 * abs(new - old)))[0]
-        ages.append(float(t[seen[0]] - t_change) if seen.size else math.inf)
+        seen = np.nonzero((t >= start) & (np.sign(new - old) * (used - old) > 0.25 * abs(new - old)))[0]
+        ages.append(round(float(t[seen[0]] - start), 3) if seen.size else math.inf)
     return ages
 
 

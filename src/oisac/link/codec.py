@@ -1,9 +1,10 @@
 """Channel coding: packets to the bits a frame carries, and back.
 
 Default mode: a 40-bit payload ``[version:2][auth:1][reserved:1][seq:12][v:10][omega:10]
-[a_v:2][a_omega:2]`` (acceleration states, two's complement -1/0/+1), a 24-bit check (CRC-24 now; the field a truncated MAC will fill when a key
-is configured), Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is
-rejected unless it happens to pass both the Reed-Solomon decoder and the CRC.
+[a_v:2][a_omega:2]`` (the leader's acceleration states, two's complement -1/0/+1), a 24-bit
+check (CRC-24 now; the field a truncated MAC will fill when a key is configured),
+Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is rejected unless it
+happens to pass both the Reed-Solomon decoder and the CRC.
 
 Paper mode: 8-bit levels of v and omega; each high-nibble bit sent 5 times, each low-nibble
 bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is rejected.

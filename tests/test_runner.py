@@ -1,0 +1,153 @@
+"""Closed-loop simulation through rendered images: short runs against ground truth."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from oisac.cli.main import main
+from oisac.errors import ConfigError, InputError
+from oisac.experiments.formation import braking_distance, display_delay_table, information_age
+from oisac.sim.runner import _camera_view, _extrapolate, simulate
+from oisac.sim.scenario import Segment, builtin_scenarios, load_scenario, parse_scenario
+from oisac.sensing.geometry import Mount
+
+
+@pytest.fixture(scope="module")
+def straight():
+    return builtin_scenarios()["straight"].with_(duration=20.0)
+
+
+@pytest.mark.parametrize("follower", ["oisac", "ekf"])
+def test_short_closed_loop_run_converges(straight, follower):
+    log = simulate(straight, follower)
+    last = log.rows[-1]
+    # ground-truth formation error after 20 s from s0 = [1.0, 0.1, 0] to s_bar = [0.75, 0, 0]
+    assert abs(last["eps_x"]) < 0.01
+    assert abs(last["eps_y"]) < 0.02
+    assert abs(last["eps_gamma"]) < 0.03
+    assert np.mean([f["found"] for f in log.frames]) > 0.98
+    if follower == "oisac":
+        got = ~np.isnan(log.column("v_rx"))
+        assert got.mean() > 0.95
+        # the received velocity is the leader's, within quantisation plus the pipeline's delay
+        late = log.column("t") > 5
+        assert np.abs(log.column("v_rx")[got & late] - 0.2).max() < 0.6 / 1023 + 1e-9
+
+
+def test_runs_are_deterministic_for_a_seed(straight):
+    a = simulate(straight.with_(duration=3.0), "oisac", seed=5)
+    b = simulate(straight.with_(duration=3.0), "oisac", seed=5)
+    assert a.rows == b.rows
+
+
+def test_oisac_brakes_shorter_than_ekf_and_within_four_cm():
+    base = builtin_scenarios()["braking"]
+    first = base.segments[0]
+    sc = base.with_(segments=(Segment(first.duration, 0.3, 0.0, first.s_bar), *base.segments[1:]))
+    d_oisac = braking_distance(simulate(sc, "oisac"))
+    d_ekf = braking_distance(simulate(sc, "ekf"))
+    assert d_oisac < 0.04
+    assert d_ekf > 2 * d_oisac
+
+
+def test_information_age_of_the_u_shape_changes():
+    sc = builtin_scenarios()["u_shape"].with_(duration=14.0)
+    log = simulate(sc, "oisac")
+    ages = information_age(log, "v_hat")
+    assert len(ages) == 1 and 0.0 < ages[0] <= 0.2
+
+
+def test_camera_view_yaw():
+    mount = Mount()
+    s = np.array([1.0, 0.2, 0.1])
+    p = _camera_view(s, 0.0, mount)
+    assert (p.x, p.y, p.gamma) == pytest.approx((1.0, 0.2, 0.1))
+    # turning the camera left by the leader's bearing centres it in the image
+    bearing = math.atan2(0.2, 1.0 - mount.d_f)
+    q = _camera_view(s, bearing, mount)
+    assert q.y == pytest.approx(0.0, abs=1e-12)
+    assert q.gamma == pytest.approx(0.1 - bearing)
+
+
+def test_extrapolation_stops_at_zero_when_braking():
+    step = np.array([0.1, 0.05])
+    assert _extrapolate(np.array([0.3, 0.0]), (-1, 1), step).tolist() == pytest.approx([0.2, 0.05])
+    assert _extrapolate(np.array([0.05, -0.02]), (-1, 1), step).tolist() == [0.0, 0.0]
+
+
+def test_display_delay_table_rows():
+    rows = display_delay_table((1, 10), seconds=30)
+    assert [r["queue_size"] for r in rows] == [1, 10]
+    assert 0.06 <= rows[0]["mean_delay_s"] <= 0.12 and rows[1]["mean_delay_s"] > 0.5
+
+
+def test_unknown_follower():
+    with pytest.raises(InputError, match="follower"):
+        simulate(builtin_scenarios()["straight"], "magic")
+
+
+BASE = """
+name = "t"
+duration = 5.0
+s0 = [1.0, 0.0, 0.0]
+[[segment]]
+duration = 5.0
+v = 0.2
+omega = 0.0
+s_bar = [0.75, 0.0, 0.0]
+"""
+
+
+@pytest.mark.parametrize(
+    "patch, match",
+    [
+        ('duration = 5.0\ns0', "duration"),
+        ("v = 0.2", "segment\\[0\\].v"),
+        ("omega = 0.0", "segment\\[0\\].omega"),
+        ("s0 = [1.0, 0.0, 0.0]", "s0"),
+        ('name = "t"', "name"),
+    ],
+)
+def test_bad_scenarios_name_the_field(patch, match):
+    bad = {
+        'duration = 5.0\ns0': 'duration = -1.0\ns0',
+        "v = 0.2": "v = 0.9",
+        "omega = 0.0": 'omega = "fast"',
+        "s0 = [1.0, 0.0, 0.0]": "s0 = [1.0, 0.0]",
+        'name = "t"': "name = 3",
+    }[patch]
+    with pytest.raises(ConfigError, match=match):
+        import tomllib
+
+        parse_scenario(tomllib.loads(BASE.replace(patch, bad, 1)), "x.toml")
+
+
+def test_scenario_files_errors(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(BASE + "\n[display]\nqueue_size = 0\n")
+    with pytest.raises(ConfigError, match=r"display.queue_size = 0 is outside the allowed range \[1, 1000\]"):
+        load_scenario(p)
+    p.write_text("speed = 3\n" + BASE)
+    with pytest.raises(ConfigError, match="unknown field speed"):
+        load_scenario(p)
+    p.write_text("not = [toml")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(p)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_scenario(tmp_path / "missing.toml")
+    p.write_text(BASE)
+    assert load_scenario(p).segments[0].v == 0.2
+
+
+def test_cli_run_writes_log(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(BASE.replace("duration = 5.0\ns0", "duration = 2.0\ns0"))
+    assert main(["run", str(p), "--follower", "oisac", "--out", str(tmp_path)]) == 0
+    rows = (tmp_path / "t_oisac.csv").read_text().splitlines()
+    assert rows[0].startswith("t,leader_x") and len(rows) == 1 + 21
+    info = json.loads((tmp_path / "t_oisac.json").read_text())
+    assert info["follower"] == "oisac" and info["frames"] > 0
+    assert main(["run", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read scenario" in capsys.readouterr().err
