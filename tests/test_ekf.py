@@ -10,7 +10,8 @@ import pytest
 
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
-from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings, wrap_angle
+from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings
+from oisac.sim.kinematics import wrap_angle
 
 DT = 0.1  # 10 Hz measurements and commands, s
 NOISE = np.array([0.01, 0.01, 0.02])  # matched to LeaderEkfSettings' r_xy, r_xy, r_gamma
@@ -177,7 +178,8 @@ def test_angle_residual_wraps() -> None:
     ekf = ExtendedKalmanFilter(model, [-math.pi + 0.01], [[1e-2]])
     y = ekf.update([math.pi - 0.01])
     assert y[0] == pytest.approx(-0.02, abs=1e-12)
-    assert -math.pi <= ekf.x[0] < -math.pi + 0.01  # moved half-way, across -pi, and re-wrapped
+    # moved half-way, onto -pi, and re-wrapped into (-pi, pi]
+    assert -math.pi < ekf.x[0] <= math.pi and abs(abs(ekf.x[0]) - math.pi) < 0.01
     ekf2 = ExtendedKalmanFilter(model, [math.pi - 0.001], [[1e-2]])
     ekf2.update([-math.pi + 0.009])  # innovation +0.01 pushes the state past +pi
     assert ekf2.x[0] == pytest.approx(-math.pi + 0.004, abs=1e-12)
@@ -226,7 +228,7 @@ def test_leader_gamma_innovation_wraps() -> None:
     ekf = LeaderEkf(LeaderEkfSettings(), [1.0, 0.0, -math.pi + 0.01])
     y = ekf.update([1.0, 0.0, math.pi - 0.01])
     assert y[2] == pytest.approx(-0.02, abs=1e-12)
-    assert -math.pi <= ekf.pose[2] < math.pi
+    assert -math.pi < ekf.pose[2] <= math.pi
 
 
 @pytest.mark.parametrize("seed", [11, 12, 13])

@@ -9,9 +9,9 @@ import pytest
 from oisac.cli.main import main
 from oisac.errors import ConfigError, InputError
 from oisac.experiments.formation import braking_distance, display_delay_table, information_age
+from oisac.sensing.geometry import Mount
 from oisac.sim.runner import _camera_view, _extrapolate, simulate
 from oisac.sim.scenario import Segment, builtin_scenarios, load_scenario, parse_scenario
-from oisac.sensing.geometry import Mount
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ s_bar = [0.75, 0.0, 0.0]
 @pytest.mark.parametrize(
     "patch, match",
     [
-        ('duration = 5.0\ns0', "duration"),
+        ("duration = 5.0\ns0", "duration"),
         ("v = 0.2", "segment\\[0\\].v"),
         ("omega = 0.0", "segment\\[0\\].omega"),
         ("s0 = [1.0, 0.0, 0.0]", "s0"),
@@ -112,7 +112,7 @@ s_bar = [0.75, 0.0, 0.0]
 )
 def test_bad_scenarios_name_the_field(patch, match):
     bad = {
-        'duration = 5.0\ns0': 'duration = -1.0\ns0',
+        "duration = 5.0\ns0": "duration = -1.0\ns0",
         "v = 0.2": "v = 0.9",
         "omega = 0.0": 'omega = "fast"',
         "s0 = [1.0, 0.0, 0.0]": "s0 = [1.0, 0.0]",
@@ -151,3 +151,17 @@ def test_cli_run_writes_log(tmp_path, capsys):
     assert info["follower"] == "oisac" and info["frames"] > 0
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     assert "cannot read scenario" in capsys.readouterr().err
+
+
+def test_cli_run_video_has_a_frame_per_camera_frame(tmp_path):
+    import cv2
+
+    p = tmp_path / "s.toml"
+    p.write_text(BASE.replace("duration = 5.0\ns0", "duration = 1.0\ns0"))
+    video = tmp_path / "cam.mp4"
+    assert main(["run", str(p), "--out", str(tmp_path), "--video", str(video)]) == 0
+    cap = cv2.VideoCapture(str(video))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, first = cap.read()
+    cap.release()
+    assert frames == 31 and ok and first.shape == (480, 640, 3)  # 30 fps for 1 s, both ends

@@ -88,7 +88,7 @@ class EkfModel:
             units squared.
         residual: ``residual(z, z_pred)`` -> (m,), the innovation; replace it to wrap angles.
         normalise: Optional map applied to the state after each predict and update (e.g. to
-            wrap angle states into [-pi, pi)).
+            wrap angle states into (-pi, pi]).
     """
 
     f: Callable[[np.ndarray, np.ndarray, float], np.ndarray]

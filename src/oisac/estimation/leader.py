@@ -21,15 +21,11 @@ import numpy.typing as npt
 
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
+from oisac.sim.kinematics import check_vector, wrap_angle
 
-__all__ = ["LeaderEkf", "LeaderEkfSettings", "wrap_angle"]
+__all__ = ["LeaderEkf", "LeaderEkfSettings"]
 
 _SMALL_TURN = 1e-3  # |omega * dt| below which the arc uses its Taylor series, rad
-
-
-def wrap_angle(a: npt.ArrayLike) -> np.ndarray:
-    """Angles wrapped into [-pi, pi), radians."""
-    return np.asarray((np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi)
 
 
 @dataclass(frozen=True)
@@ -190,8 +186,8 @@ class LeaderEkf:
     ) -> None:
         if not isinstance(settings, LeaderEkfSettings):
             raise InputError(f"settings must be LeaderEkfSettings, got {type(settings).__name__}")
-        s = _vector(s0, "s0", 3)
-        u = _vector(u_l0, "u_l0", 2)
+        s = check_vector("s0", s0, 3)
+        u = check_vector("u_l0", u_l0, 2)
         p0 = P0
         if p0 is None:
             p0 = np.diag(
@@ -248,25 +244,12 @@ class LeaderEkf:
             u_f: Follower command, m/s and rad/s, applied over the whole step.
             dt: Step length, seconds, positive.
         """
-        self._filter.predict(_vector(u_f, "u_f", 2), dt)
+        self._filter.predict(check_vector("u_f", u_f, 2), dt)
 
     def update(self, s_measured: npt.ArrayLike) -> np.ndarray:
         """Correct with a measured leader pose in F ``[x_l^f, y_l^f, gamma]`` (metres, radians).
 
         Returns:
-            The innovation, (3,), with its gamma component wrapped into [-pi, pi).
+            The innovation, (3,), with its gamma component wrapped into (-pi, pi].
         """
-        return self._filter.update(_vector(s_measured, "s_measured", 3))
-
-
-def _vector(value: npt.ArrayLike, name: str, size: int) -> np.ndarray:
-    """``value`` as a finite float64 vector of length ``size``."""
-    try:
-        v = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be numeric: {exc}") from exc
-    if v.shape != (size,):
-        raise InputError(f"{name} must have shape ({size},), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise InputError(f"{name} must be finite")
-    return v
+        return self._filter.update(check_vector("s_measured", s_measured, 3))
