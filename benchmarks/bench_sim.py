@@ -32,7 +32,8 @@ def main() -> int:
                 log = simulate(sc, follower, all_frames=all_frames)
                 wall = time.perf_counter() - t0
                 what = "all 30 fps" if all_frames else "used (10 fps)"
-                print(f"| {name} | {follower} | {what}: {len(log.frames)} | {wall:.1f} | {sc.duration / wall:.1f}x |")
+                speed = sc.duration / wall
+                print(f"| {name} | {follower} | {what}: {len(log.frames)} | {wall:.1f} | {speed:.1f}x |")
     return 0
 
 
