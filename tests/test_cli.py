@@ -64,9 +64,14 @@ def test_decode_prints_one_line_per_image_with_errors_in_place(tmp_path, mode):
     lines = [json.loads(line) for line in out.getvalue().splitlines()]
     assert [rec["status"] for rec in lines] == ["ok", "error", "error", "ok", "ok"]
     assert lines[1]["message"] == "not a readable image" and lines[2]["message"] == "no such file"
+    assert lines[1]["pose"] is None
     assert lines[3]["tracked"] is True  # one stateful receiver across the images
     for rec, (_, shot), k in zip([lines[0], lines[3], lines[4]], shots, range(3), strict=True):
         assert np.abs(np.array(rec["points"]) - shot.points).max() < 1.0
+        # pose from the mode's estimator, against the pose the images were rendered at
+        truth = RelativePose.from_screen_distance(1.0, math.radians(10))
+        assert abs(rec["pose"]["x"] - truth.x) < 0.02 and abs(rec["pose"]["y"] - truth.y) < 0.02
+        assert abs(rec["pose"]["gamma"] - truth.gamma) < (0.05 if mode == "paper" else 0.01)
         assert abs(rec["packet"]["v"] - 0.1 * k) < 0.6 / 255
         assert rec["packet"]["seq"] == (k if mode == "default" else None)
 

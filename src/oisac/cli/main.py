@@ -22,6 +22,9 @@ from oisac.errors import OisacError
 from oisac.link.packet import Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.camera import CameraIntrinsics
+from oisac.sensing.geometry import Mount, RelativePose
+from oisac.sensing.pose import estimate_pose
 
 __all__ = ["decode", "demo", "frame", "link_bench", "main"]
 
@@ -70,16 +73,23 @@ def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO
     return 0
 
 
-def _result_record(name: str, result: RxResult) -> dict[str, Any]:
+def _result_record(name: str, result: RxResult, pose: RelativePose | None) -> dict[str, Any]:
     return {
         "file": name,
         "status": result.status,
         "points": _points(result.points),
-        "packet": None if result.packet is None else result.packet.as_dict(),
+        "packet": None if result.packet is None else result.packet.as_json(),
+        "pose": None if pose is None else {"x": pose.x, "y": pose.y, "gamma": pose.gamma},
         "reason": result.reason,
         "tracked": result.tracked,
         "timings_ms": {k: round(v * 1e3, 3) for k, v in result.timings.items()},
     }
+
+
+def _error_record(name: str, message: str) -> str:
+    return json.dumps(
+        {"file": name, "status": "error", "message": message, "points": None, "packet": None, "pose": None}
+    )
 
 
 def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO | None = None) -> int:
@@ -101,43 +111,28 @@ def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO |
 
         intrinsics = load_camera_info(camera)
     receiver = Receiver(mode=mode, intrinsics=intrinsics)
+    cam = intrinsics or CameraIntrinsics.default()
+    paper = receiver.mode is Mode.PAPER
     code = 0
     for path in images:
         image = cv2.imread(str(path), cv2.IMREAD_COLOR) if os.path.isfile(path) else None
         if image is None:
             why = "no such file" if not os.path.exists(path) else "not a readable image"
-            print(
-                json.dumps(
-                    {
-                        "file": str(path),
-                        "status": "error",
-                        "message": why,
-                        "points": None,
-                        "packet": None,
-                    }
-                ),
-                file=out,
-            )
+            print(_error_record(str(path), why), file=out)
             code = 1
             continue
         try:
             result = receiver.receive(image)
         except OisacError as err:
-            print(
-                json.dumps(
-                    {
-                        "file": str(path),
-                        "status": "error",
-                        "message": str(err),
-                        "points": None,
-                        "packet": None,
-                    }
-                ),
-                file=out,
-            )
+            print(_error_record(str(path), str(err)), file=out)
             code = 1
             continue
-        print(json.dumps(_result_record(str(path), result)), file=out)
+        pose = None
+        if result.points is not None:
+            ideal = cam.undistort_points(result.points)
+            est = estimate_pose(ideal, cam, receiver.layout, Mount(), method="paper" if paper else "planar")
+            pose = None if est is None else est.pose
+        print(json.dumps(_result_record(str(path), result, pose)), file=out)
     return code
 
 
