@@ -22,18 +22,16 @@ from typing import Any
 
 import numpy as np
 
-from oisac.control.gate import PlausibilityGate
-from oisac.control.law import Gains, VelocityLimits, control_law, formation_error
-from oisac.control.smoother import VelocitySmoother
+from oisac.control.follower import Follower, FollowerConfig
+from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
 from oisac.errors import InputError
-from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings
+from oisac.estimation.leader import LeaderEkfSettings
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose
-from oisac.sensing.pose import estimate_pose
 from oisac.sim.camera_model import CameraEffects, CameraModel
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
@@ -98,14 +96,6 @@ def _camera_view(s: np.ndarray, yaw: float, mount: Mount) -> RelativePose:
     return RelativePose(mount.d_f + c * px - sn * py, sn * px + c * py, float(s[2]) - yaw)
 
 
-def _extrapolate(u: np.ndarray, state: tuple[int, int], step: np.ndarray) -> np.ndarray:
-    """Move ``u`` by ``state * step`` per component, not past zero when slowing down."""
-    out = u + np.array(state, dtype=np.float64) * step
-    slowing = np.array(state) * np.sign(u) < 0
-    crossed = np.sign(out) != np.sign(u)
-    return np.asarray(np.where(slowing & crossed, 0.0, out), dtype=np.float64)
-
-
 def _profile_target(scenario: Scenario, t: float) -> tuple[float, float, np.ndarray]:
     _, seg = scenario.segment_at(t)
     return seg.v, seg.omega, np.array(seg.s_bar, dtype=np.float64)
@@ -153,14 +143,26 @@ def simulate(
     receiver = Receiver(mode=mode)
     pipeline = DisplayPipeline(DisplaySettings(scenario.f_pub, scenario.t_tx, scenario.queue_size))
     limits = VelocityLimits()
-    gains = Gains()
     accel = np.array([limits.dv_max, limits.domega_max])
-    smoother = VelocitySmoother(accel, CONTROL_DT, decel=(max(fs.brake_decel, accel[0]), accel[1]))
-    gate = PlausibilityGate(5, accel, CONTROL_DT)
-    ekf = None
-    if follower == "ekf":
-        ekf_settings = ekf_settings or LeaderEkfSettings()
-        ekf = LeaderEkf(ekf_settings, scenario.s0)
+    ekf_settings = ekf_settings or LeaderEkfSettings()
+    brain = Follower(
+        FollowerConfig(
+            kind=follower,
+            period=CONTROL_DT,
+            hold_time=fs.hold_time,
+            smoother=fs.smoother,
+            brake_decel=fs.brake_decel,
+            predict=fs.predict and mode is Mode.DEFAULT,
+            link_latency=scenario.t_tx + 0.5 / scenario.f_pub,
+            actuation_delay=0.5 * CONTROL_DT + BASE_LAG,
+            estimator=fs.estimator,
+            limits=limits,
+            ekf=ekf_settings,
+        ),
+        intrinsics,
+        renderer.layout,
+        mount,
+    )
     shake = _Shake(scenario.camera.shake, rng)
     log = log or RunLog(scenario, follower)
     log.ekf_settings = ekf_settings if follower == "ekf" else None
@@ -172,9 +174,6 @@ def simulate(
     u_cmd = np.zeros(2)  # commanded follower velocity
     screens: dict[int, np.ndarray] = {}
     blank = renderer.static_frame.copy()
-    newest: tuple[float, RxResult] | None = None
-    s_meas: np.ndarray | None = None
-    last_seen = -math.inf
     n_steps = int(round(scenario.duration / SUBSTEP))
     pub_every = 1.0 / scenario.f_pub
     frame_every = 1.0 / scenario.camera.fps
@@ -223,7 +222,7 @@ def simulate(
                 screen, _camera_view(s_true, shake.angle(), mount), effects, screen_id=msg_id
             )
             result = receiver.receive(shot.image)
-            newest = (t, result)
+            brain.observe(t, result)
             err = float(np.abs(result.points - shot.points).max()) if result.points is not None else math.nan
             log.frames.append(
                 {
@@ -241,41 +240,9 @@ def simulate(
         if t >= next_control - 1e-9:
             next_control += CONTROL_DT
             v_t, w_t, s_bar = _profile_target(scenario, t)
-            u_hat_meas = None
-            frame_ok = False
-            if newest is not None and newest[0] > t - CONTROL_DT - 1e-9:
-                t_frame, result = newest
-                est = None
-                if result.points is not None:  # pose only for the frame the control step uses
-                    est = estimate_pose(
-                        result.points, intrinsics, renderer.layout, mount, method=fs.estimator
-                    )
-                if est is not None:
-                    s_meas = est.pose.as_array()
-                    last_seen = t
-                    frame_ok = True
-                if result.packet is not None:
-                    u_hat_meas = np.array([result.packet.v, result.packet.omega])
-                    if fs.predict:
-                        # the packet is as old as the display pipeline plus the frame's age, and
-                        # the command acts half a period later, through the base's lag: carry
-                        # the leader's velocity forward over all of it at its stated acceleration
-                        age = scenario.t_tx + 0.5 / scenario.f_pub + (t - t_frame)
-                        lead = age + 0.5 * CONTROL_DT + BASE_LAG
-                        u_hat_meas = _extrapolate(u_hat_meas, result.packet.accel, accel * lead)
-            if ekf is not None:
-                ekf.predict(u_base, CONTROL_DT)
-                if frame_ok and s_meas is not None:
-                    ekf.update(s_meas)
-                u_hat = gate.step(ekf.leader_velocity)
-            else:
-                u_hat = gate.step(u_hat_meas)
-            lost_for = t - last_seen
-            if s_meas is None or lost_for > scenario.follower.hold_time:
-                target = np.zeros(2)  # no (fresh) measurement: stop, as the paper's follower does
-            else:
-                target = control_law(s_meas, s_bar, u_hat, gains, limits)
-            u_cmd = smoother.step(target) if fs.smoother else target
+            u_cmd = brain.step(t, s_bar, own_velocity=u_base)
+            target, u_hat, u_hat_meas = brain.target, brain.u_hat, brain.u_rx
+            s_meas, frame_ok = brain.s_meas, brain.fresh
             s_true = relative_pose(leader_pose, follower_pose)
             eps = formation_error(s_true, s_bar)
             vis = check_visibility(s_true)
