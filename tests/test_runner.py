@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from oisac.cli.main import main
+from oisac.control.follower import _extrapolate
 from oisac.errors import ConfigError, InputError
 from oisac.experiments.formation import braking_distance, display_delay_table, information_age
 from oisac.sensing.geometry import Mount
-from oisac.control.follower import _extrapolate
 from oisac.sim.runner import _camera_view, simulate
 from oisac.sim.scenario import Segment, builtin_scenarios, load_scenario, parse_scenario
 
