@@ -1,0 +1,118 @@
+"""Leader screen node: shows the leader's velocity on its screen (paper Sec. II.B).
+
+Subscribes the leader's velocity (geometry_msgs/Twist or nav_msgs/Odometry) with a queue of
+``~queue_size`` (1: only the newest matters), renders a frame per message and shows it
+full-screen; publishes the frame (``~frame``, sensor_msgs/Image mono8) and what it showed
+(``~shown``, geometry_msgs/TwistStamped stamped when shown) for diagnostics and for the
+simulated robot pair.
+
+Parameters (SPEC defaults): ``~velocity_topic`` (``cmd_vel``), ``~velocity_type``
+(``twist``|``odometry``), ``~queue_size`` (1), ``~mode`` (``default``|``paper``),
+``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand for the paper's T_tx),
+``~show`` (false: open a full-screen window), ``~publish_image`` (true).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rospy
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Image
+
+from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
+from oisac.link.transmitter import FrameRenderer
+from oisac.ros.convert import array_to_image
+
+__all__ = ["LeaderScreenNode", "main"]
+
+
+class LeaderScreenNode:
+    """The screen node's state and callback (construct after ``rospy.init_node``)."""
+
+    def __init__(self) -> None:
+        self.mode = Mode.parse(str(rospy.get_param("~mode", "default")))
+        self.limits = VelocityLimits()
+        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits)
+        self.frame_time = float(rospy.get_param("~frame_time", 0.0))
+        kind = str(rospy.get_param("~velocity_type", "twist"))
+        if kind not in ("twist", "odometry"):
+            raise rospy.ROSInitException(f"~velocity_type must be twist or odometry, got {kind!r}")
+        self._odometry = kind == "odometry"
+        self._buf = np.empty((self.renderer.layout.height_px, self.renderer.layout.width_px), np.uint8)
+        self._seq = 0
+        self._last: tuple[float, float, float] | None = None  # time, v, omega
+        self._lock = threading.Lock()
+        self.window = None
+        if bool(rospy.get_param("~show", False)):
+            from oisac.ros.window import FullScreenWindow
+
+            self.window = FullScreenWindow()
+        self.pub_frame = (
+            rospy.Publisher("~frame", Image, queue_size=1)
+            if rospy.get_param("~publish_image", True)
+            else None
+        )
+        self.pub_shown = rospy.Publisher("~shown", TwistStamped, queue_size=50)
+        topic = str(rospy.get_param("~velocity_topic", "cmd_vel"))
+        queue = int(rospy.get_param("~queue_size", 1))
+        self.sub = rospy.Subscriber(
+            topic, Odometry if self._odometry else Twist, self._on_velocity, queue_size=queue
+        )
+
+    def _accel_state(self, t: float, v: float, omega: float) -> tuple[int, int]:
+        """-1/0/+1 per axis: is the leader changing its velocity at a good part of its limit?"""
+        state = (0, 0)
+        if self._last is not None:
+            dt = t - self._last[0]
+            if dt > 1e-3:
+                dv = (v - self._last[1]) / dt
+                dw = (omega - self._last[2]) / dt
+                state = (
+                    int(np.sign(dv)) if abs(dv) > 0.5 * 0.5 else 0,
+                    int(np.sign(dw)) if abs(dw) > 0.5 * 0.2 else 0,
+                )
+        self._last = (t, v, omega)
+        return state
+
+    def _on_velocity(self, msg: Twist | Odometry) -> None:
+        start = time.monotonic()
+        twist = msg.twist.twist if self._odometry else msg
+        v = float(np.clip(twist.linear.x, -self.limits.v_max, self.limits.v_max))
+        omega = float(np.clip(twist.angular.z, -self.limits.omega_max, self.limits.omega_max))
+        with self._lock:
+            accel = self._accel_state(rospy.get_time(), v, omega) if self.mode is Mode.DEFAULT else (0, 0)
+            seq = self._seq % SEQ_MODULUS if self.mode is Mode.DEFAULT else None
+            self._seq += 1
+            frame = self.renderer.render(Packet(v, omega, seq, accel), out=self._buf)
+            if self.pub_frame is not None:
+                img = array_to_image(frame)
+                img.header.stamp = rospy.Time.now()
+                img.header.frame_id = "leader_screen"
+                self.pub_frame.publish(img)
+            if self.window is not None:
+                self.window.show(frame)
+        rest = self.frame_time - (time.monotonic() - start)
+        if rest > 0:
+            time.sleep(rest)
+        shown = TwistStamped()
+        shown.header.stamp = rospy.Time.now()
+        shown.twist = twist
+        self.pub_shown.publish(shown)
+
+
+def main() -> None:
+    """Entry point: ``python -m oisac.ros.leader_screen`` (or from a launch file)."""
+    rospy.init_node("leader_screen")
+    node = LeaderScreenNode()
+    if node.window is not None:
+        node.window.run_until(rospy.is_shutdown)
+    else:
+        rospy.spin()
+
+
+if __name__ == "__main__":
+    main()

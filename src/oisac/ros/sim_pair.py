@@ -1,0 +1,182 @@
+"""Simulated robot pair node: the formation simulator behind ROS topics.
+
+Drives the leader along a scenario's velocity profile (publishing its velocity, the topic the
+leader screen node shows, at the scenario's f_pub), takes the follower's velocity commands,
+moves both unicycles, and publishes what the follower's camera sees of the leader's screen
+(the screen node's ``frame`` topic) through the camera model, so that the same follower node
+that runs on a robot closes the loop. Publishes camera ``image_raw`` (bgr8) and
+``camera_info``, both robots' odometry, and the ground truth (``~relative_pose`` and
+``~formation_error``, geometry_msgs/Pose2D).
+
+Parameters: ``~scenario`` (built-in name or TOML file, ``straight``), ``~leader_velocity_topic``
+(``leader/cmd_vel``), ``~follower_cmd_topic`` (``mobile_base/commands/velocity``),
+``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import rospy
+from geometry_msgs.msg import Pose2D, Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import CameraInfo, Image
+
+from oisac.control.law import formation_error
+from oisac.errors import OisacError
+from oisac.link.layout import ScreenLayout
+from oisac.ros.convert import array_to_image, image_to_array, intrinsics_to_camera_info
+from oisac.sensing.camera import CameraIntrinsics
+from oisac.sensing.geometry import RelativePose
+from oisac.sim.camera_model import CameraEffects, CameraModel
+from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
+from oisac.sim.scenario import builtin_scenarios, load_scenario
+
+__all__ = ["SimPairNode", "main"]
+
+BASE_LAG = 0.05  # s, the follower base's velocity response
+
+
+def _odom(pose: np.ndarray, u: np.ndarray, frame: str, stamp: rospy.Time) -> Odometry:
+    msg = Odometry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = "world"
+    msg.child_frame_id = frame
+    msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(pose[2] / 2), math.cos(pose[2] / 2)
+    msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(u[0]), float(u[1])
+    return msg
+
+
+class SimPairNode:
+    """The simulated pair's state (construct after ``rospy.init_node``)."""
+
+    def __init__(self) -> None:
+        name = str(rospy.get_param("~scenario", "straight"))
+        known = builtin_scenarios()
+        try:
+            self.scenario = known[name] if name in known else load_scenario(name)
+        except OisacError as err:
+            raise rospy.ROSInitException(str(err)) from None
+        sc = self.scenario
+        self.intrinsics = CameraIntrinsics.default()
+        self.layout = ScreenLayout.for_mode(sc.follower.mode)
+        rng = np.random.default_rng(int(rospy.get_param("~seed", sc.seed)))
+        self.camera = CameraModel(rng, intrinsics=self.intrinsics, layout=self.layout)
+        self.follower = np.zeros(3)
+        self.leader = world_leader(self.follower, sc.s0)
+        self.u_leader = np.zeros(2)
+        self.u_base = np.zeros(2)
+        self.u_cmd = np.zeros(2)
+        self.screen: np.ndarray | None = None
+        self._screen_id = 0
+        self._lock = threading.Lock()
+        self._t0 = rospy.get_time()
+        self._t = 0.0
+        ns = str(rospy.get_param("~camera_ns", "camera/rgb")).rstrip("/")
+        self.pub_leader_vel = rospy.Publisher(
+            str(rospy.get_param("~leader_velocity_topic", "leader/cmd_vel")), Twist, queue_size=10
+        )
+        self.pub_image = rospy.Publisher(f"{ns}/image_raw", Image, queue_size=1)
+        self.pub_info = rospy.Publisher(f"{ns}/camera_info", CameraInfo, queue_size=1)
+        self.pub_leader_odom = rospy.Publisher("leader/odom", Odometry, queue_size=1)
+        self.pub_follower_odom = rospy.Publisher("odom", Odometry, queue_size=1)
+        self.pub_truth = rospy.Publisher("~relative_pose", Pose2D, queue_size=1)
+        self.pub_error = rospy.Publisher("~formation_error", Pose2D, queue_size=1)
+        rospy.Subscriber(
+            str(rospy.get_param("~follower_cmd_topic", "mobile_base/commands/velocity")),
+            Twist,
+            self._on_cmd,
+            queue_size=1,
+        )
+        rospy.Subscriber(
+            str(rospy.get_param("~screen_topic", "leader_screen/frame")),
+            Image,
+            self._on_screen,
+            queue_size=1,
+            buff_size=2**24,
+        )
+        self._move_timer = rospy.Timer(rospy.Duration(1 / 150), self._on_move)
+        self._pub_timer = rospy.Timer(rospy.Duration(1 / sc.f_pub), self._on_publish)
+        self._cam_timer = rospy.Timer(rospy.Duration(1 / sc.camera.fps), self._on_camera)
+
+    def _on_cmd(self, msg: Twist) -> None:
+        with self._lock:
+            self.u_cmd = np.array([msg.linear.x, msg.angular.z], dtype=np.float64)
+
+    def _on_screen(self, msg: Image) -> None:
+        try:
+            frame = image_to_array(msg)
+        except OisacError as err:
+            rospy.logwarn_throttle(5, f"screen frame skipped: {err}")
+            return
+        if frame.shape != (self.layout.height_px, self.layout.width_px):
+            rospy.logwarn_throttle(5, f"screen frame has shape {frame.shape}, expected the layout's")
+            return
+        with self._lock:
+            self.screen = frame
+            self._screen_id += 1
+
+    def _on_move(self, _event: object) -> None:
+        with self._lock:
+            t = rospy.get_time() - self._t0
+            dt = min(max(t - self._t, 0.0), 0.05)
+            self._t = t
+            if dt <= 0:
+                return
+            seg = self.scenario.segment_at(t)[1]
+            step = np.array([0.5, 0.2]) * dt
+            self.u_leader = self.u_leader + np.clip(np.array([seg.v, seg.omega]) - self.u_leader, -step, step)
+            self.u_base = self.u_base + (self.u_cmd - self.u_base) * min(dt / BASE_LAG, 1.0)
+            lp, fp, ul, uf = self.leader, self.follower, self.u_leader, self.u_base
+            self.leader = np.array(unicycle_advance(lp[0], lp[1], lp[2], ul[0], ul[1], dt), dtype=np.float64)
+            self.follower = np.array(
+                unicycle_advance(fp[0], fp[1], fp[2], uf[0], uf[1], dt), dtype=np.float64
+            )
+
+    def _on_publish(self, _event: object) -> None:
+        with self._lock:
+            u = self.u_leader.copy()
+        twist = Twist()
+        twist.linear.x, twist.angular.z = float(u[0]), float(u[1])
+        self.pub_leader_vel.publish(twist)
+
+    def _on_camera(self, _event: object) -> None:
+        with self._lock:
+            s = relative_pose(self.leader, self.follower)
+            screen, screen_id = self.screen, self._screen_id
+            leader, follower, u_l, u_f, t = self.leader, self.follower, self.u_leader, self.u_base, self._t
+        stamp = rospy.Time.now()
+        if screen is not None:
+            blur = self.intrinsics.fx * abs(u_f[1]) * self.scenario.camera.exposure
+            shot = self.camera.capture(
+                screen,
+                RelativePose(float(s[0]), float(s[1]), float(s[2])),
+                CameraEffects(defocus_sigma_px=0.5, motion_blur_px=blur, noise_sigma=2.0, jpeg_quality=None),
+                screen_id=screen_id,
+            )
+            img = array_to_image(shot.image)
+            img.header.stamp = stamp
+            img.header.frame_id = "camera_rgb_optical_frame"
+            info = intrinsics_to_camera_info(self.intrinsics)
+            info.header = img.header
+            self.pub_info.publish(info)
+            self.pub_image.publish(img)
+        self.pub_leader_odom.publish(_odom(leader, u_l, "leader/base_link", stamp))
+        self.pub_follower_odom.publish(_odom(follower, u_f, "base_link", stamp))
+        self.pub_truth.publish(Pose2D(x=float(s[0]), y=float(s[1]), theta=float(s[2])))
+        eps = formation_error(s, self.scenario.segment_at(t)[1].s_bar)
+        self.pub_error.publish(Pose2D(x=float(eps[0]), y=float(eps[1]), theta=float(eps[2])))
+
+
+def main() -> None:
+    """Entry point: ``python -m oisac.ros.sim_pair``."""
+    rospy.init_node("sim_pair")
+    SimPairNode()
+    rospy.spin()
+
+
+if __name__ == "__main__":
+    main()

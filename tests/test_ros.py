@@ -1,0 +1,209 @@
+"""The ROS nodes over a real ROS master (ROS 1 from Debian's packages).
+
+Without rospy these tests are skipped, unless OISAC_REQUIRE_ROS=1 (as in CI), which makes a
+missing ROS a failure.
+"""
+
+# ruff: noqa: E402 - rospy is imported (or the module skipped) before the ROS imports
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+if os.environ.get("OISAC_REQUIRE_ROS") == "1":
+    import rospy
+rospy = pytest.importorskip("rospy")
+from geometry_msgs.msg import Pose2D, Twist, TwistStamped
+
+from oisac.ros.convert import (
+    array_to_image,
+    camera_info_to_intrinsics,
+    image_to_array,
+    intrinsics_to_camera_info,
+)
+from oisac.sensing.camera import CameraIntrinsics
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def ros_env():
+    port = _free_port()
+    env = dict(
+        os.environ,
+        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
+        ROS_IP="127.0.0.1",
+        ROS_HOME=os.environ.get("TMPDIR", "/tmp"),
+    )
+    env.pop("ROS_HOSTNAME", None)
+    master = subprocess.Popen(
+        ["rosmaster", "--core", "-p", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP")})
+    import rosgraph
+
+    deadline = time.monotonic() + 20
+    while not rosgraph.Master("/probe", master_uri=env["ROS_MASTER_URI"]).is_online():
+        if time.monotonic() > deadline:
+            master.kill()
+            pytest.fail("rosmaster did not come up")
+        time.sleep(0.2)
+    rospy.init_node("oisac_test", anonymous=True, disable_signals=True)
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(module: str, name: str, **params: object) -> subprocess.Popen[bytes]:
+        args = [sys.executable, "-m", module, f"__name:={name}"] + [f"_{k}:={v}" for k, v in params.items()]
+        p = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        procs.append(p)
+        return p
+
+    yield env, start
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    rospy.signal_shutdown("tests done")
+    master.terminate()
+    master.wait(timeout=10)
+
+
+def _wait_for_subscriber(pub: rospy.Publisher, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while pub.get_num_connections() == 0:
+        if time.monotonic() > deadline:
+            pytest.fail(f"nobody subscribed to {pub.name}")
+        time.sleep(0.1)
+
+
+def test_image_and_camera_info_conversions():
+    rng = np.random.default_rng(0)
+    for arr in (rng.integers(0, 256, (7, 5), np.uint8), rng.integers(0, 256, (7, 5, 3), np.uint8)):
+        assert np.array_equal(image_to_array(array_to_image(arr)), arr)
+    rgb = array_to_image(rng.integers(0, 256, (4, 3, 3), np.uint8), encoding="rgb8")
+    assert np.array_equal(image_to_array(rgb), np.frombuffer(rgb.data, np.uint8).reshape(4, 3, 3)[:, :, ::-1])
+    intr = CameraIntrinsics(640, 480, 525.0, 524.0, 319.5, 239.5, (0.1, -0.2, 0.001, 0.002, 0.0))
+    assert camera_info_to_intrinsics(intrinsics_to_camera_info(intr)) == intr
+    bad = array_to_image(rng.integers(0, 256, (4, 3), np.uint8))
+    bad.encoding = "16UC1"
+    from oisac.errors import InputError
+
+    with pytest.raises(InputError, match="encoding"):
+        image_to_array(bad)
+
+
+def test_display_queue_on_real_rospy_subscribers(ros_env):
+    """Paper Table III on real rospy queues: queue 1 keeps the delay near T_tx, 50 makes it seconds."""
+    _, start = ros_env
+    delays: dict[int, list[float]] = {1: [], 50: []}
+    sent: dict[int, float] = {}
+    for n in delays:
+        start(
+            "oisac.ros.leader_screen",
+            f"screen_q{n}",
+            velocity_topic=f"vel_q{n}",
+            queue_size=n,
+            frame_time=0.06,
+            publish_image="false",
+        )
+
+    def on_shown(n: int):
+        def cb(msg: TwistStamped) -> None:
+            seq = int(round(msg.twist.linear.z))
+            if seq in sent:
+                delays[n].append(msg.header.stamp.to_sec() - sent[seq])
+
+        return cb
+
+    subs = [
+        rospy.Subscriber(f"/screen_q{n}/shown", TwistStamped, on_shown(n), queue_size=1000) for n in delays
+    ]
+    pubs = {n: rospy.Publisher(f"/vel_q{n}", Twist, queue_size=1000) for n in delays}
+    for pub in pubs.values():
+        _wait_for_subscriber(pub)
+    deadline = time.monotonic() + 30
+    while any(s.get_num_connections() == 0 for s in subs):
+        assert time.monotonic() < deadline, "shown topics never connected"
+        time.sleep(0.1)
+    rate = rospy.Rate(20)
+    for seq in range(200):  # 10 s at f_pub = 20 Hz
+        msg = Twist()
+        msg.linear.x, msg.linear.z = 0.1, float(seq)
+        sent[seq] = rospy.get_time()
+        for pub in pubs.values():
+            pub.publish(msg)
+        rate.sleep()
+    time.sleep(4.0)
+    q1 = np.array(delays[1][20:])
+    q50 = np.array(delays[50][len(delays[50]) // 2 :])
+    assert q1.size > 50 and q50.size > 20
+    assert 0.05 <= float(np.median(q1)) <= 0.16  # about T_tx
+    assert float(np.median(q50)) > 1.5  # seconds: the paper's 2-3 s at N_q = 50
+
+
+def test_simulated_loop_over_ros_reaches_formation(ros_env, tmp_path):
+    env, start = ros_env
+    start("oisac.ros.sim_pair", "sim_pair", scenario="straight")
+    start("oisac.ros.leader_screen", "leader_screen", velocity_topic="leader/cmd_vel")
+    start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]")
+    errors: list[tuple[float, float, float]] = []
+    cmds: list[float] = []
+    rospy.Subscriber(
+        "/sim_pair/formation_error", Pose2D, lambda m: errors.append((m.x, m.y, m.theta)), queue_size=100
+    )
+    rospy.Subscriber(
+        "/mobile_base/commands/velocity", Twist, lambda m: cmds.append(m.linear.x), queue_size=100
+    )
+    bag = tmp_path / "loop.bag"
+    time.sleep(8.0)
+    rec = subprocess.Popen(
+        [
+            "rosbag",
+            "record",
+            "-O",
+            str(bag),
+            "--duration=3",
+            "/sim_pair/formation_error",
+            "/mobile_base/commands/velocity",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(14.0)
+    rec.wait(timeout=30)
+    topics = subprocess.run(
+        ["rostopic", "list"], env=env, capture_output=True, text=True, timeout=30
+    ).stdout.split()
+    for name in (
+        "/camera/rgb/image_raw",
+        "/camera/rgb/camera_info",
+        "/leader_screen/frame",
+        "/follower/pose",
+        "/mobile_base/commands/velocity",
+    ):
+        assert name in topics
+    assert len(cmds) > 50 and max(cmds) > 0.1  # the follower drove
+    last = np.array(errors[-30:])
+    # s0 = [1.0, 0.1, 0] to s_bar = [0.75, 0, 0] within ~20 s, from ground truth
+    assert np.abs(last[:, 0]).max() < 0.05 and np.abs(last[:, 1]).max() < 0.05
+    import rosbag
+
+    with rosbag.Bag(str(bag)) as b:
+        counts = {t: n.message_count for t, n in b.get_type_and_topic_info().topics.items()}
+    assert counts.get("/sim_pair/formation_error", 0) > 30
