@@ -207,3 +207,27 @@ def test_simulated_loop_over_ros_reaches_formation(ros_env, tmp_path):
     with rosbag.Bag(str(bag)) as b:
         counts = {t: n.message_count for t, n in b.get_type_and_topic_info().topics.items()}
     assert counts.get("/sim_pair/formation_error", 0) > 30
+
+
+def test_launch_files_resolve_with_the_shipped_package(ros_env):
+    from oisac.cli.main import ros_environment
+
+    env = dict(ros_environment(), ROS_MASTER_URI=ros_env[0]["ROS_MASTER_URI"])
+    out = subprocess.run(
+        ["roslaunch", "--nodes", "oisac", "sim_loop.launch"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    assert sorted(out.stdout.split()) == ["/follower", "/leader_screen", "/sim_pair"]
+    for node in ("/follower", "/leader_screen", "/sim_pair"):
+        args = subprocess.run(
+            ["roslaunch", "--args", node, "oisac", "sim_loop.launch"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert args.returncode == 0 and "nodes/" in args.stdout, args.stderr

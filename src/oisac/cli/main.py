@@ -325,6 +325,35 @@ def run(
     return return_code
 
 
+def ros_environment() -> dict[str, str]:
+    """Environment for roslaunch: oisac's ROS package on ROS_PACKAGE_PATH, this Python first on PATH."""
+    from importlib import resources
+
+    pkg = str(resources.files("oisac.ros") / "package")
+    env = dict(os.environ)
+    env["ROS_PACKAGE_PATH"] = os.pathsep.join(p for p in (pkg, env.get("ROS_PACKAGE_PATH", "")) if p)
+    env["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), env.get("PATH", "")))
+    return env
+
+
+def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") -> int:
+    """Start the simulated loop over ROS (master, simulated pair, leader screen, follower).
+
+    Returns:
+        roslaunch's exit code.
+    """
+    import shutil
+    import subprocess
+
+    if shutil.which("roslaunch") is None:
+        raise OisacError(
+            "roslaunch not found: install ROS 1 from Debian (apt install python3-roslaunch python3-rospy "
+            "python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-std-msgs)"
+        )
+    args = ["roslaunch", "oisac", launch_file, f"scenario:={scenario}", f"follower:={follower}"]
+    return subprocess.call(args, env=ros_environment())
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
@@ -360,6 +389,12 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
     e.add_argument("--workers", type=int, default=os.cpu_count() or 1)
 
+    rs = sub.add_parser(
+        "ros-sim", help="the simulated loop over ROS topics (roslaunch oisac sim_loop.launch)"
+    )
+    rs.add_argument("--scenario", default="straight", help="built-in name or TOML file")
+    rs.add_argument("--follower", choices=["oisac", "ekf"], default="oisac")
+
     r = sub.add_parser("run", help="run one scenario and write its log")
     r.add_argument("scenario", help="a scenario TOML file or a built-in name (circle, braking, u_shape, ...)")
     r.add_argument("--follower", choices=["oisac", "ekf"], default="oisac")
@@ -381,6 +416,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return link_bench(args.frames, args.out, args.seed, args.workers, args.distances, args.angles)
         if args.command == "experiments":
             return experiments(args.out, args.quick, args.workers)
+        if args.command == "ros-sim":
+            return ros_sim(args.scenario, args.follower)
         if args.command == "run":
             return run(args.scenario, args.follower, args.out, args.seed, args.video)
         return demo(args.out, args.frames, args.seed, args.workers)

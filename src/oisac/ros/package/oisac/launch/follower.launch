@@ -1,0 +1,17 @@
+<launch>
+  <!-- The follower: Kinect/openni camera in, Turtlebot2 base velocity out. -->
+  <arg name="follower" default="oisac"/>          <!-- oisac | ekf -->
+  <arg name="mode" default="default"/>
+  <arg name="image_topic" default="camera/rgb/image_raw"/>
+  <arg name="camera_info_topic" default="camera/rgb/camera_info"/>
+  <arg name="cmd_topic" default="mobile_base/commands/velocity"/>
+  <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
+  <node pkg="oisac" type="follower_node" name="follower" output="screen">
+    <param name="follower" value="$(arg follower)"/>
+    <param name="mode" value="$(arg mode)"/>
+    <param name="image_topic" value="$(arg image_topic)"/>
+    <param name="camera_info_topic" value="$(arg camera_info_topic)"/>
+    <param name="cmd_topic" value="$(arg cmd_topic)"/>
+    <rosparam param="s_bar" subst_value="true">$(arg s_bar)</rosparam>
+  </node>
+</launch>

@@ -1,0 +1,14 @@
+<launch>
+  <!-- The leader's screen: shows the leader's velocity full-screen. -->
+  <arg name="velocity_topic" default="cmd_vel"/>
+  <arg name="velocity_type" default="twist"/>   <!-- twist | odometry -->
+  <arg name="mode" default="default"/>           <!-- default | paper -->
+  <arg name="show" default="true"/>
+  <node pkg="oisac" type="leader_screen" name="leader_screen" output="screen">
+    <param name="velocity_topic" value="$(arg velocity_topic)"/>
+    <param name="velocity_type" value="$(arg velocity_type)"/>
+    <param name="queue_size" value="1"/>
+    <param name="mode" value="$(arg mode)"/>
+    <param name="show" value="$(arg show)"/>
+  </node>
+</launch>
