@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ class FullScreenWindow:
         self.label.pack(fill="both", expand=True)
         self._pending: np.ndarray | None = None
         self._lock = threading.Lock()
-        self._photo: object = None
+        self._photo: Any = None
         self.shown = 0
 
     def show(self, frame: np.ndarray) -> None:
