@@ -389,6 +389,17 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
     e.add_argument("--workers", type=int, default=os.cpu_count() or 1)
 
+    t = sub.add_parser("tx", help="show frames full-screen for velocities on stdin or a UDP port")
+    t.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    t.add_argument("--udp", type=int, help="read 'v omega' datagrams on 127.0.0.1:PORT instead of stdin")
+    t.add_argument("--windowed", action="store_true", help="a normal window instead of full screen")
+
+    x = sub.add_parser("rx", help="decode a live camera or a video file, JSON lines")
+    x.add_argument("--camera", dest="source", required=True, help="camera index (0, 1, ...) or video file")
+    x.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
+    x.add_argument("--frames", type=int, help="stop after this many frames")
+
     rs = sub.add_parser(
         "ros-sim", help="the simulated loop over ROS topics (roslaunch oisac sim_loop.launch)"
     )
@@ -416,6 +427,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return link_bench(args.frames, args.out, args.seed, args.workers, args.distances, args.angles)
         if args.command == "experiments":
             return experiments(args.out, args.quick, args.workers)
+        if args.command in ("tx", "rx"):
+            from oisac.cli import live
+
+            if args.command == "tx":
+                return live.tx(args.mode, args.udp, args.windowed)
+            return live.rx(args.source, args.mode, args.camera_info, args.frames)
         if args.command == "ros-sim":
             return ros_sim(args.scenario, args.follower)
         if args.command == "run":
