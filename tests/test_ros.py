@@ -231,3 +231,30 @@ def test_launch_files_resolve_with_the_shipped_package(ros_env):
             timeout=60,
         )
         assert args.returncode == 0 and "nodes/" in args.stdout, args.stderr
+
+
+def test_run_log_exports_to_a_bag_and_reads_back(tmp_path):
+    import rosbag
+
+    from oisac.cli.main import main
+
+    scen = tmp_path / "s.toml"
+    scen.write_text(
+        'name = "t"\nduration = 2.0\ns0 = [1.0, 0.0, 0.0]\n'
+        "[[segment]]\nduration = 2.0\nv = 0.2\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n"
+    )
+    assert main(["run", str(scen), "--out", str(tmp_path)]) == 0
+    bag_path = tmp_path / "t.bag"
+    assert main(["export-bag", str(tmp_path / "t_oisac.csv"), "-o", str(bag_path)]) == 0
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "t_oisac.csv").open()))
+    with rosbag.Bag(str(bag_path)) as bag:
+        truth = [(m.x, t.to_sec()) for _, m, t in bag.read_messages(topics=["/truth/relative_pose"])]
+        cmds = [m.linear.x for _, m, _ in bag.read_messages(topics=["/mobile_base/commands/velocity"])]
+    assert len(truth) == len(rows) == 21
+    assert [round(x, 5) for x, _ in truth] == [round(float(r["x"]), 5) for r in rows]
+    assert truth[-1][1] == pytest.approx(float(rows[-1]["t"]))
+    assert [round(v, 5) for v in cmds] == [round(float(r["v_f"]), 5) for r in rows]
+    (tmp_path / "bad.csv").write_text("t,x\n0,1\n")
+    assert main(["export-bag", str(tmp_path / "bad.csv"), "-o", str(tmp_path / "b.bag")]) == 2

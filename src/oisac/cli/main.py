@@ -400,6 +400,10 @@ def _parser() -> argparse.ArgumentParser:
     x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
     x.add_argument("--frames", type=int, help="stop after this many frames")
 
+    eb = sub.add_parser("export-bag", help="a run's CSV log as a ROS 1 bag (needs ROS)")
+    eb.add_argument("log", type=Path, help="CSV written by oisac run / experiments")
+    eb.add_argument("-o", "--output", type=Path, required=True, help="bag file to write")
+
     rs = sub.add_parser(
         "ros-sim", help="the simulated loop over ROS topics (roslaunch oisac sim_loop.launch)"
     )
@@ -433,6 +437,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.command == "tx":
                 return live.tx(args.mode, args.udp, args.windowed)
             return live.rx(args.source, args.mode, args.camera_info, args.frames)
+        if args.command == "export-bag":
+            try:
+                from oisac.ros.bag import export_bag
+            except ImportError:
+                raise OisacError(
+                    "export-bag needs ROS 1 (apt install python3-rosbag python3-geometry-msgs)"
+                ) from None
+            n = export_bag(args.log, args.output)
+            print(f"wrote {n} messages to {args.output}")
+            return 0
         if args.command == "ros-sim":
             return ros_sim(args.scenario, args.follower)
         if args.command == "run":
