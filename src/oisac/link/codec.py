@@ -12,12 +12,15 @@ bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is reje
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import reedsolo
 
-from oisac.errors import DecodeError
+from oisac.errors import DecodeError, InputError
+from oisac.link.auth import FreshnessVerifier, LinkKey
 from oisac.link.crc import crc24
-from oisac.link.packet import SEQ_BITS, Packet, VelocityLimits, dequantise, quantise
+from oisac.link.packet import SEQ_BITS, SEQ_MODULUS, Packet, VelocityLimits, dequantise, quantise
 
 __all__ = [
     "DEFAULT_CODED_BITS",
@@ -45,12 +48,12 @@ PAPER_CODED_BITS = 2 * sum(_REPEATS)
 _RS = reedsolo.RSCodec(_PARITY_BYTES, nsize=DEFAULT_CODED_BYTES)
 
 
-def _payload(packet: Packet, limits: VelocityLimits) -> bytes:
+def _payload(packet: Packet, limits: VelocityLimits, authenticated: bool = False) -> bytes:
     qv = quantise(packet.v, limits.v_max, DEFAULT_VALUE_BITS)
     qw = quantise(packet.omega, limits.omega_max, DEFAULT_VALUE_BITS)
     seq = int(packet.seq or 0)
     word = _VERSION
-    word = (word << 2) | 0  # auth flag, reserved
+    word = (word << 2) | (0b10 if authenticated else 0)  # auth flag, reserved
     word = (word << SEQ_BITS) | seq
     word = (word << DEFAULT_VALUE_BITS) | qv
     word = (word << DEFAULT_VALUE_BITS) | qw
@@ -59,35 +62,55 @@ def _payload(packet: Packet, limits: VelocityLimits) -> bytes:
     return word.to_bytes(_PAYLOAD_BYTES, "big")
 
 
-def encode_default(packet: Packet, limits: VelocityLimits) -> np.ndarray:
+def encode_default(
+    packet: Packet, limits: VelocityLimits, key: LinkKey | None = None, counter: int | None = None
+) -> np.ndarray:
     """Encode a default-mode packet.
 
     Args:
         packet: Packet with ``seq`` in [0, 4095]; checked by the caller.
         limits: Velocity range of the quantiser.
+        key: With a key, the check field is the truncated MAC over the payload and
+            ``counter``, and ``seq`` is replaced by the counter's low 12 bits.
+        counter: The leader's frame counter (required with ``key``).
 
     Returns:
         (96,) uint8 array of coded bits, byte-major, most significant bit first.
     """
-    payload = _payload(packet, limits)
-    info = payload + crc24(payload).to_bytes(_CHECK_BYTES, "big")
+    if key is None:
+        payload = _payload(packet, limits)
+        check = crc24(payload).to_bytes(_CHECK_BYTES, "big")
+    else:
+        if counter is None or counter < 0:
+            raise InputError("an authenticated packet needs a non-negative counter")
+        payload = _payload(replace(packet, seq=counter % SEQ_MODULUS), limits, authenticated=True)
+        check = key.tag(payload, counter)
+    info = payload + check
     coded = bytes(_RS.encode(info))
     return np.unpackbits(np.frombuffer(coded, dtype=np.uint8))
 
 
-def decode_default(bits: np.ndarray, byte_confidence: np.ndarray | None, limits: VelocityLimits) -> Packet:
+def decode_default(
+    bits: np.ndarray,
+    byte_confidence: np.ndarray | None,
+    limits: VelocityLimits,
+    verifier: FreshnessVerifier | None = None,
+) -> Packet:
     """Decode 96 coded bits; on failure retry with the least confident bytes erased.
 
     Args:
         bits: (96,) array of 0/1.
         byte_confidence: (12,) confidence per coded byte (higher is surer), or None.
         limits: Velocity range of the quantiser.
+        verifier: With a key configured: only authenticated packets with a newer counter
+            pass (the verifier then advances); without one, only CRC-checked packets.
 
     Returns:
         The decoded packet.
 
     Raises:
-        DecodeError: Reed-Solomon failed, the CRC does not match, or the header is unknown.
+        DecodeError: Reed-Solomon failed, the check does not match, the packet is not
+            authenticated (or is, without a key), is a replay, or the header is unknown.
     """
     coded = np.packbits(np.asarray(bits, dtype=np.uint8)).tobytes()
     attempts: list[list[int]] = [[]]
@@ -101,10 +124,25 @@ def decode_default(bits: np.ndarray, byte_confidence: np.ndarray | None, limits:
         except reedsolo.ReedSolomonError:
             continue
         payload, check = info[:_PAYLOAD_BYTES], info[_PAYLOAD_BYTES:]
-        if crc24(payload) != int.from_bytes(check, "big"):
-            reason = "crc mismatch"
+        authenticated = bool(payload[0] & 0b00100000)  # the auth flag after the 2 version bits
+        if verifier is None:
+            if authenticated:
+                reason = "authenticated packet but no key is configured"
+                continue
+            if crc24(payload) != int.from_bytes(check, "big"):
+                reason = "crc mismatch"
+                continue
+            return _parse(payload, limits)
+        if not authenticated:
+            reason = "unauthenticated packet (a key is configured)"
             continue
-        return _parse(payload, limits)
+        try:
+            packet = _parse(payload, limits)  # header checks before the MAC
+            verifier.verify(payload, check, int(packet.seq or 0))
+        except DecodeError as err:
+            reason = str(err)
+            continue
+        return packet
     raise DecodeError(reason)
 
 
@@ -127,8 +165,6 @@ def _parse(payload: bytes, limits: VelocityLimits) -> Packet:
     version = word >> 2
     if version != _VERSION:
         raise DecodeError(f"unknown packet version {version}")
-    if flags & 0b10:
-        raise DecodeError("authenticated packet but no key is configured")
     if flags & 0b01:
         raise DecodeError("reserved bits set")
     return Packet(

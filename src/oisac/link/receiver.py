@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from oisac.errors import DecodeError, InputError
+from oisac.link.auth import FreshnessVerifier, LinkKey
 from oisac.link.codec import decode_default, decode_paper
 from oisac.link.images import as_gray
 from oisac.link.layout import ScreenLayout
@@ -82,6 +83,8 @@ class Receiver:
         limits: Velocity range of the quantiser.
         intrinsics: Camera model; when given, images must match its size and lens distortion
             is undone. None accepts any image size and assumes no distortion.
+        key: Shared key (default mode): then only authenticated packets whose counter is
+            newer than the last accepted one are accepted.
     """
 
     def __init__(
@@ -90,8 +93,12 @@ class Receiver:
         mode: Mode | str = Mode.DEFAULT,
         limits: VelocityLimits | None = None,
         intrinsics: CameraIntrinsics | None = None,
+        key: LinkKey | None = None,
     ) -> None:
         self.mode = Mode.parse(mode)
+        if key is not None and self.mode is not Mode.DEFAULT:
+            raise InputError("authenticated packets need the default mode")
+        self.verifier = None if key is None else FreshnessVerifier(key)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
@@ -306,7 +313,7 @@ class Receiver:
                 t = time.perf_counter()
                 if contrast < 10:
                     raise DecodeError("no contrast in the data matrix")
-                packet = decode_default(bits, confidence, self.limits)
+                packet = decode_default(bits, confidence, self.limits, self.verifier)
             else:
                 grid = cell_means.reshape(self._fft.n, self._fft.n)
                 contrast = float(grid.max() - grid.min())

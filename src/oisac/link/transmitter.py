@@ -7,14 +7,17 @@ screen pixel is either a cell's or a block's exact value).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
 from oisac.errors import InputError
+from oisac.link.auth import LinkKey
 from oisac.link.codec import DEFAULT_CODED_BITS, PAPER_CODED_BITS, encode_default, encode_paper
 from oisac.link.layout import ScreenLayout
 from oisac.link.modulation import CellModem, FftModem
-from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 
 __all__ = ["FrameRenderer"]
 
@@ -34,6 +37,10 @@ class FrameRenderer:
         layout: Screen layout shared with the receiver.
         mode: ``paper`` or ``default`` modulation and coding.
         limits: Velocity range of the quantiser.
+        key: Shared key (default mode): every frame is authenticated and carries the next
+            value of the renderer's frame counter instead of the packet's ``seq``.
+        counter: The frame counter's first value (keep it across restarts: the receiver
+            refuses counters that are not newer).
     """
 
     def __init__(
@@ -41,9 +48,15 @@ class FrameRenderer:
         layout: ScreenLayout | None = None,
         mode: Mode | str = Mode.DEFAULT,
         limits: VelocityLimits | None = None,
+        key: LinkKey | None = None,
+        counter: int = 0,
     ) -> None:
         self.mode = Mode.parse(mode)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
+        if key is not None and self.mode is not Mode.DEFAULT:
+            raise InputError("authenticated packets need the default mode (paper mode has no room for a tag)")
+        self.key = key
+        self.counter = counter
         self.limits = limits or VelocityLimits()
         self.cell_modem = CellModem(self.layout.cells_x, self.layout.cells_y)
         self.fft_modem = FftModem()
@@ -84,9 +97,15 @@ class FrameRenderer:
         Raises:
             InputError: The packet is out of range for the mode.
         """
+        if self.key is not None:
+            packet = replace(packet, seq=self.counter % SEQ_MODULUS)
         packet.check(self.limits, self.mode)
         if self.mode is Mode.DEFAULT:
-            return self.cell_modem.pattern(encode_default(packet, self.limits))
+            if self.key is None:
+                return self.cell_modem.pattern(encode_default(packet, self.limits))
+            bits = encode_default(packet, self.limits, self.key, self.counter)
+            self.counter += 1
+            return self.cell_modem.pattern(bits)
         return self.fft_modem.pattern(encode_paper(packet, self.limits))
 
     def render(self, packet: Packet, out: np.ndarray | None = None) -> np.ndarray:

@@ -1,0 +1,110 @@
+"""Authenticated packets: truncated HMAC-SHA-256 with a rebuilt freshness counter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from oisac.errors import ConfigError, DecodeError, InputError
+from oisac.link.auth import FreshnessVerifier, LinkKey
+from oisac.link.codec import decode_default, encode_default
+from oisac.link.packet import Packet, VelocityLimits
+from oisac.link.receiver import Receiver
+from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.geometry import RelativePose
+from oisac.sim.camera_model import CameraEffects, CameraModel
+
+LIM = VelocityLimits()
+KEY = LinkKey(bytes(range(32)))
+OTHER = LinkKey(bytes(range(1, 33)))
+CLEAN = CameraEffects(defocus_sigma_px=0.4, noise_sigma=0.0, jpeg_quality=None)
+
+
+def test_round_trip_and_counter_rebuilt_across_wraps():
+    ver = FreshnessVerifier(KEY)
+    for counter in (5, 6, 4095, 4096, 4100, 9000):  # the low 12 bits wrap at 4096
+        bits = encode_default(Packet(0.2, -0.1, 0), LIM, KEY, counter)
+        got = decode_default(bits, None, LIM, ver)
+        assert got.seq == counter % 4096 and ver.last == counter
+        assert abs(got.v - 0.2) <= 0.6 / 1023 + 1e-9
+
+
+def test_replay_and_old_counters_are_rejected():
+    ver = FreshnessVerifier(KEY)
+    frames = [encode_default(Packet(0.1, 0.0, 0), LIM, KEY, c) for c in range(10, 14)]
+    for bits in frames:
+        decode_default(bits, None, LIM, ver)
+    for bits in frames:  # a recording played back
+        with pytest.raises(DecodeError, match=r"replayed|authentication"):
+            decode_default(bits, None, LIM, ver)
+    assert ver.last == 13
+
+
+def test_wrong_key_unauthenticated_and_keyless_are_rejected():
+    ver = FreshnessVerifier(KEY)
+    with pytest.raises(DecodeError, match="authentication failed"):
+        decode_default(encode_default(Packet(0.1, 0.0, 0), LIM, OTHER, 1), None, LIM, ver)
+    with pytest.raises(DecodeError, match="unauthenticated"):
+        decode_default(encode_default(Packet(0.1, 0.0, 1), LIM), None, LIM, ver)
+    with pytest.raises(DecodeError, match="no key"):
+        decode_default(encode_default(Packet(0.1, 0.0, 0), LIM, KEY, 1), None, LIM)
+
+
+def test_no_forged_payload_passes_the_mac():
+    # forged payloads with the auth flag, random velocities, sequence numbers and tags
+    rng = np.random.default_rng(12)
+    ver = FreshnessVerifier(KEY, last=1000)
+    accepted = 0
+    for _ in range(100_000):
+        payload = (
+            bytes([0b01100000 | int(rng.integers(16))]) + rng.integers(0, 256, 4, dtype=np.uint8).tobytes()
+        )
+        tag = rng.integers(0, 256, 3, dtype=np.uint8).tobytes()
+        try:
+            ver.verify(payload, tag, int(rng.integers(4096)))
+            accepted += 1
+        except DecodeError:
+            pass
+    assert accepted == 0  # expected 100000 * 3 * 2^-24 = 0.018
+    assert ver.last == 1000
+
+
+def test_keys_from_file_and_env_never_show_the_secret(tmp_path, monkeypatch):
+    hexkey = bytes(range(16, 48)).hex()
+    p = tmp_path / "key"
+    p.write_text(hexkey + "\n")
+    key = LinkKey.from_file(p)
+    assert key.secret == bytes(range(16, 48))
+    assert hexkey not in repr(key) and "16" not in repr(key)
+    monkeypatch.setenv("OISAC_KEY", hexkey)
+    assert LinkKey.from_env() == key
+    monkeypatch.delenv("OISAC_KEY")
+    assert LinkKey.from_env() is None
+    p.write_text("short")
+    with pytest.raises(ConfigError, match="at least 16 bytes") as err:
+        LinkKey.from_file(p)
+    assert "short" not in str(err.value)
+    with pytest.raises(ConfigError, match="cannot read key file"):
+        LinkKey.from_file(tmp_path / "missing")
+    with pytest.raises(InputError):
+        FrameRenderer(mode="paper", key=KEY)
+
+
+def test_authenticated_frames_through_the_camera():
+    tx = FrameRenderer(key=KEY, counter=4094)
+    cam = CameraModel(np.random.default_rng(1), layout=tx.layout)
+    rx, eve = Receiver(key=KEY), Receiver(key=OTHER)
+    pose = RelativePose.from_screen_distance(1.0, math.radians(15))
+    shots = [cam.capture(tx.render(Packet(0.05 * k, 0.0)), pose, CLEAN).image for k in range(4)]
+    for k, img in enumerate(shots):
+        r = rx.receive(img)
+        assert r.status == "ok" and r.packet is not None
+        assert r.packet.seq == (4094 + k) % 4096 and abs(r.packet.v - 0.05 * k) <= 0.6 / 1023 + 1e-9
+        assert eve.receive(img).status == "bad_packet"  # another key: never accepted
+    assert rx.verifier is not None and rx.verifier.last == 4097
+    # the same frames again (a replay, or a second capture of a frame still on screen)
+    assert all(rx.receive(img).status == "bad_packet" for img in shots)
+    # a receiver without a key does not accept authenticated frames either
+    assert Receiver().receive(shots[0]).status == "bad_packet"
