@@ -108,3 +108,48 @@ def test_authenticated_frames_through_the_camera():
     assert all(rx.receive(img).status == "bad_packet" for img in shots)
     # a receiver without a key does not accept authenticated frames either
     assert Receiver().receive(shots[0]).status == "bad_packet"
+
+
+def test_cli_frame_and_decode_with_a_key_file(tmp_path, monkeypatch):
+    import io
+    import json
+
+    import cv2
+
+    from oisac.cli.main import decode, main
+
+    key_file = tmp_path / "key"
+    key_file.write_text(bytes(range(40, 72)).hex())
+    png = tmp_path / "f.png"
+    assert (
+        main(
+            [
+                "frame",
+                "--v",
+                "0.3",
+                "--omega",
+                "0",
+                "--seq",
+                "70000",
+                "--key-file",
+                str(key_file),
+                "-o",
+                str(png),
+            ]
+        )
+        == 0
+    )
+    screen = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+    shot = CameraModel(np.random.default_rng(2)).capture(
+        screen, RelativePose.from_screen_distance(1.0), CLEAN
+    )
+    cam_png = tmp_path / "cam.png"
+    cv2.imwrite(str(cam_png), shot.image)
+    out = io.StringIO()
+    decode([cam_png], "default", None, out, key=LinkKey.from_file(key_file))
+    rec = json.loads(out.getvalue())
+    assert rec["status"] == "ok" and rec["packet"]["seq"] == 3000
+    monkeypatch.delenv("OISAC_KEY", raising=False)
+    out = io.StringIO()
+    decode([cam_png], "default", None, out)  # no key: the authenticated frame is not accepted
+    assert json.loads(out.getvalue())["status"] == "bad_packet"

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from oisac.errors import OisacError
+from oisac.link.auth import LinkKey
 from oisac.link.packet import Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
@@ -33,7 +34,20 @@ def _points(arr: np.ndarray | None) -> list[list[float]] | None:
     return None if arr is None else [[round(float(u), 3), round(float(v), 3)] for u, v in arr]
 
 
-def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO | None = None) -> int:
+def load_key(path: Path | None) -> LinkKey | None:
+    """The link key from ``path``, else from $OISAC_KEY, else None (no authentication)."""
+    return LinkKey.from_file(path) if path is not None else LinkKey.from_env()
+
+
+def frame(
+    v: float,
+    omega: float,
+    seq: int,
+    mode: str,
+    output: Path,
+    out: TextIO | None = None,
+    key: LinkKey | None = None,
+) -> int:
     """Write the screen frame for one packet and print its geometry as JSON.
 
     Args:
@@ -43,13 +57,16 @@ def frame(v: float, omega: float, seq: int, mode: str, output: Path, out: TextIO
         mode: ``paper`` or ``default``.
         output: PNG file to write.
         out: Stream for the JSON line.
+        key: Shared key: the frame is authenticated and ``seq`` is its counter.
 
     Returns:
         0 on success.
     """
     out = out or sys.stdout
     link_mode = Mode.parse(mode)
-    renderer = FrameRenderer(mode=link_mode)
+    if key is not None and seq < 0:
+        raise OisacError("with a key, --seq is the frame counter and must be >= 0")
+    renderer = FrameRenderer(mode=link_mode, key=key, counter=max(seq, 0))
     packet = Packet(v=v, omega=omega, seq=seq if link_mode is Mode.DEFAULT else None)
     image = renderer.render(packet)
     if output.suffix.lower() != ".png":
@@ -92,7 +109,13 @@ def _error_record(name: str, message: str) -> str:
     )
 
 
-def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO | None = None) -> int:
+def decode(
+    images: Sequence[Path],
+    mode: str,
+    camera: Path | None,
+    out: TextIO | None = None,
+    key: LinkKey | None = None,
+) -> int:
     """Decode image files in order, as frames of one video, one JSON line each.
 
     Args:
@@ -100,6 +123,7 @@ def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO |
         mode: ``paper`` or ``default``.
         camera: Optional OpenCV or ROS camera_info YAML file.
         out: Stream for the JSON lines.
+        key: Shared key: only authenticated, fresh packets are accepted.
 
     Returns:
         0 if every file was read, 1 if some could not be.
@@ -110,7 +134,7 @@ def decode(images: Sequence[Path], mode: str, camera: Path | None, out: TextIO |
         from oisac.sensing.camera import load_camera_info
 
         intrinsics = load_camera_info(camera)
-    receiver = Receiver(mode=mode, intrinsics=intrinsics)
+    receiver = Receiver(mode=mode, intrinsics=intrinsics, key=key)
     cam = intrinsics or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
     code = 0
@@ -364,11 +388,17 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--seq", type=int, default=0, help="sequence number 0..4095 (default mode)")
     f.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     f.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
+    f.add_argument(
+        "--key-file",
+        type=Path,
+        help="shared key (hex or text); default $OISAC_KEY; --seq is then the counter",
+    )
 
     d = sub.add_parser("decode", help="decode camera images (in order, as one video)")
     d.add_argument("images", nargs="+", type=Path)
     d.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     d.add_argument("--camera", type=Path, help="OpenCV or ROS camera_info YAML")
+    d.add_argument("--key-file", type=Path, help="shared key (hex or text); default $OISAC_KEY")
 
     for name, helptext, frames in (
         ("link-bench", "packet loss vs distance and view angle (paper Tables I, II)", 1000),
@@ -424,9 +454,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "frame":
-            return frame(args.v, args.omega, args.seq, args.mode, args.output)
+            return frame(args.v, args.omega, args.seq, args.mode, args.output, key=load_key(args.key_file))
         if args.command == "decode":
-            return decode(args.images, args.mode, args.camera)
+            return decode(args.images, args.mode, args.camera, key=load_key(args.key_file))
         if args.command == "link-bench":
             return link_bench(args.frames, args.out, args.seed, args.workers, args.distances, args.angles)
         if args.command == "experiments":

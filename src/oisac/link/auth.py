@@ -90,8 +90,10 @@ class FreshnessVerifier:
 
     Args:
         key: The shared key.
-        last: Last accepted counter (None: accept the first valid packet whatever its
-            counter, as after a restart; persist it to refuse replays across restarts).
+        last: Last accepted counter. None (a fresh start) accepts a first packet only if its
+            counter is below 4096, since the high bits cannot be known; keep the last
+            accepted counter across restarts and pass it here, which also refuses replays of
+            frames recorded before the restart.
     """
 
     def __init__(self, key: LinkKey, last: int | None = None) -> None:
