@@ -130,7 +130,7 @@ def test_cli_frame_and_decode_with_a_key_file(tmp_path, monkeypatch):
                 "--omega",
                 "0",
                 "--seq",
-                "70000",
+                "3000",
                 "--key-file",
                 str(key_file),
                 "-o",
@@ -148,7 +148,7 @@ def test_cli_frame_and_decode_with_a_key_file(tmp_path, monkeypatch):
     out = io.StringIO()
     decode([cam_png], "default", None, out, key=LinkKey.from_file(key_file))
     rec = json.loads(out.getvalue())
-    assert rec["status"] == "ok" and rec["packet"]["seq"] == 3000
+    assert rec["status"] == "ok" and rec["packet"]["seq"] == 3000, rec["reason"]
     monkeypatch.delenv("OISAC_KEY", raising=False)
     out = io.StringIO()
     decode([cam_png], "default", None, out)  # no key: the authenticated frame is not accepted
