@@ -38,6 +38,9 @@ class FollowerConfig:
         kind: ``"oisac"`` (received leader velocity) or ``"ekf"`` (EKF-estimated).
         period: Control period, seconds (the paper's 0.1 s).
         hold_time: Seconds to keep the last pose measurement before commanding a stop.
+        packet_hold_time: Seconds the ``oisac`` follower keeps the last received velocity
+            without a fresh packet (a packet whose sequence number did not advance is not
+            fresh) before commanding a stop.
         smoother: Apply the acceleration smoother.
         brake_decel: The smoother's braking limit, m/s^2 (>= the acceleration limit).
         predict: Carry the received velocity forward over ``link_latency`` plus the command's
@@ -55,6 +58,7 @@ class FollowerConfig:
     kind: str = "oisac"
     period: float = 0.1
     hold_time: float = 0.5
+    packet_hold_time: float = 1.0
     smoother: bool = True
     brake_decel: float = 1.0
     predict: bool = True
@@ -68,7 +72,7 @@ class FollowerConfig:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise InputError(f"follower must be one of {', '.join(KINDS)}, got {self.kind!r}")
-        for name in ("period", "hold_time", "link_latency", "actuation_delay"):
+        for name in ("period", "hold_time", "packet_hold_time", "link_latency", "actuation_delay"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise InputError(f"FollowerConfig.{name} must be a non-negative number, got {value!r}")
@@ -121,6 +125,8 @@ class Follower:
         self.command = np.zeros(2)
         self.fresh = False  # this step had a new pose measurement
         self._last_seen = -math.inf
+        self._last_packet = -math.inf  # time of the last fresh packet
+        self._last_seq: int | None = None
 
     def observe(self, t: float, result: RxResult) -> None:
         """Keep the newest decoded camera frame taken at time ``t`` (seconds)."""
@@ -146,15 +152,20 @@ class Follower:
             if result.points is not None:
                 ideal = self.intrinsics.undistort_points(result.points)
                 est = estimate_pose(ideal, self.intrinsics, self.layout, self.mount, method=cfg.estimator)
-                if est is not None:
+                if est is not None and np.isfinite(est.pose.as_array()).all():
                     self.s_meas = est.pose.as_array()
                     self._last_seen = t
                     self.fresh = True
-            if result.packet is not None:
-                u = np.array([result.packet.v, result.packet.omega])
+            packet = result.packet
+            if packet is not None and packet.seq is not None and packet.seq == self._last_seq:
+                packet = None  # the same frame again: nothing new from the leader
+            if packet is not None and math.isfinite(packet.v) and math.isfinite(packet.omega):
+                self._last_seq = packet.seq
+                self._last_packet = t
+                u = np.array([packet.v, packet.omega])
                 if cfg.predict:
                     lead = cfg.link_latency + (t - t_frame) + cfg.actuation_delay
-                    u = _extrapolate(u, result.packet.accel, self._accel * lead)
+                    u = _extrapolate(u, packet.accel, self._accel * lead)
                 self.u_rx = u
         if cfg.kind == "ekf":
             if self._ekf is None and self.s_meas is not None:
@@ -166,9 +177,16 @@ class Follower:
                 self.u_hat = self._gate.step(self._ekf.leader_velocity)
         else:
             self.u_hat = self._gate.step(self.u_rx)
-        if self.s_meas is None or t - self._last_seen > cfg.hold_time:
-            self.target = np.zeros(2)  # no fresh measurement: stop, as the paper's follower does
+        stale_link = cfg.kind == "oisac" and t - self._last_packet > cfg.packet_hold_time
+        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
+            # no fresh measurement (or, for oisac, no fresh packet): stop within the
+            # smoother's limits, as the paper's follower stops when it loses the leader
+            self.target = np.zeros(2)
         else:
             self.target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits)
-        self.command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
+        command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
+        if not np.isfinite(command).all():  # never let NaN or inf reach the base
+            command = np.zeros(2)
+            self._smoother.reset(command)
+        self.command = command
         return self.command.copy()
