@@ -25,7 +25,6 @@ import numpy as np
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
-from oisac.errors import InputError
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
@@ -43,7 +42,6 @@ SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the base's lag)
 CONTROL_DT = 0.1  # s, the paper's control period
 BASE_LAG = 0.05  # s, the follower base's velocity response time constant
 SHAKE_HZ, SHAKE_DECAY = 6.0, 0.4  # body-shake frequency (Hz) and decay time (s)
-FOLLOWERS = ("oisac", "ekf")
 
 
 @dataclass
@@ -131,8 +129,6 @@ def simulate(
     Raises:
         InputError: Unknown follower.
     """
-    if follower not in FOLLOWERS:
-        raise InputError(f"follower must be one of {', '.join(FOLLOWERS)}, got {follower!r}")
     fs = scenario.follower
     rng = np.random.default_rng(np.random.SeedSequence([scenario.seed if seed is None else seed, 7]))
     mode = Mode.parse(fs.mode)
