@@ -432,3 +432,13 @@ def test_smoother_brakes_at_decel_but_accelerates_at_accel():
     assert sm.step([-0.6, 0.0]).tolist() == pytest.approx([-0.1, 0.0])  # then accelerating: 0.05
     with pytest.raises(InputError, match="decel"):
         VelocitySmoother((0.5, 0.2), 0.1, decel=(0.4, 0.2))
+
+
+def test_gate_always_accepts_slowing_down():
+    from oisac.control.gate import PlausibilityGate
+
+    gate = PlausibilityGate(5, (0.5, 0.2), 0.1)
+    gate.step([0.5, 0.15])
+    assert gate.step([0.0, 0.0]).tolist() == [0.0, 0.0]  # a dead stop: a jump, but towards zero
+    gate.step([0.2, 0.0])
+    assert gate.step([-0.2, 0.0]).tolist() == [0.2, 0.0]  # a reversal is not slowing down

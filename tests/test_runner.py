@@ -166,3 +166,32 @@ def test_cli_run_video_has_a_frame_per_camera_frame(tmp_path):
     ok, first = cap.read()
     cap.release()
     assert frames == 31 and ok and first.shape == (480, 640, 3)  # 30 fps for 1 s, both ends
+
+
+def test_fault_dropout_stops_the_follower_and_it_recovers():
+    from oisac.experiments.formation import fault_row
+    from oisac.sim.scenario import Fault
+
+    base = builtin_scenarios()["faults"].with_(duration=16.0)
+    fault = Fault("dropout", 8.0, 1.5)
+    log = simulate(base.with_(faults=(fault,)), "oisac")
+    t, v = log.column("t"), log.column("v_f")
+    blind = (t > fault.start + 0.5 + 0.4) & (t < fault.start + fault.duration)
+    assert np.all(v[blind] == 0.0)  # held 0.5 s, then braked to a stop while blind
+    row = fault_row("dropout", fault, log)
+    assert not row["collision"] and row["finite_commands"]
+    assert 0.0 <= row["recovery_s"] < 6.0
+
+
+def test_fault_tables_in_scenario_files(tmp_path):
+    import tomllib
+
+    text = BASE + '\n[[fault]]\nkind = "glare"\nstart = 1.0\nduration = 2.0\nlevel = 0.4\n'
+    sc = parse_scenario(tomllib.loads(text), "x.toml")
+    assert sc.faults[0].kind == "glare" and sc.faults[0].active(2.0) and not sc.faults[0].active(3.5)
+    with pytest.raises(ConfigError, match=r"fault\[0\].kind must be one of"):
+        parse_scenario(tomllib.loads(BASE + '\n[[fault]]\nkind = "meteor"\nstart = 1.0\n'), "x.toml")
+    with pytest.raises(ConfigError, match=r"fault\[0\].level = 2"):
+        parse_scenario(
+            tomllib.loads(BASE + '\n[[fault]]\nkind = "glare"\nstart = 1.0\nlevel = 2\n'), "x.toml"
+        )

@@ -29,7 +29,8 @@ class PlausibilityGate:
     the paper, with one change: after ``k`` periods with no measurement at all the bound is
     ``(k + 1) * n * a * dt``, since the leader may have changed that much meanwhile; the
     paper's fixed bound would otherwise lock the gate on a stale value after a gap in the
-    packets. Rejected measurements do not widen it.
+    packets. Rejected measurements do not widen it. And a component that moves towards zero
+    (the leader slowing down) is always accepted: the safe direction is never gated out.
     Until a measurement is accepted the output is ``(0, 0)``.
 
     Args:
@@ -123,7 +124,11 @@ class PlausibilityGate:
         if self._has_value:
             # the leader can have changed by n*a*dt per period since the last accepted value,
             # so a gap in the packets does not lock the gate on a stale value
-            ok = bool(np.all(np.abs(u - self._last) <= self._bound * (1 + self._gap)))
+            within = np.abs(u - self._last) <= self._bound * (1 + self._gap)
+            # slowing down (towards zero, not past it) is always plausible: a leader that
+            # stops dead must not be gated out, or the follower drives into it
+            slowing = (np.abs(u) <= np.abs(self._last)) & (u * self._last >= 0)
+            ok = bool(np.all(within | slowing))
         else:
             ok = bool(np.all(np.abs(u) <= self._limits.velocity))
         if ok:

@@ -19,13 +19,15 @@ import numpy as np
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.runner import RunLog, simulate
-from oisac.sim.scenario import Scenario, builtin_scenarios
+from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
 
 __all__ = [
+    "FAULT_CASES",
     "PAPER_TABLE_III",
     "braking_distance",
     "braking_sweep",
     "display_delay_table",
+    "fault_table",
     "information_age",
     "segment_errors",
     "steady_errors",
@@ -178,6 +180,63 @@ def tune_ekf(
         rows.append({**asdict(g), "cost": cost})
     best = grid[int(np.argmin([r["cost"] for r in rows]))]
     return best, rows
+
+
+FAULT_CASES: tuple[tuple[str, Fault], ...] = (
+    ("camera dropout 0.5 s", Fault("dropout", 12.0, 0.5)),
+    ("camera dropout 1 s", Fault("dropout", 12.0, 1.0)),
+    ("camera dropout 2 s", Fault("dropout", 12.0, 2.0)),
+    ("30% frames dropped for 4 s", Fault("frame_drop", 12.0, 4.0, 0.3)),
+    ("marker B occluded 2 s", Fault("occlusion", 12.0, 2.0)),
+    ("glare 2 s", Fault("glare", 12.0, 2.0, 0.3)),
+    ("leader stops dead", Fault("leader_stop", 12.0)),
+)
+COLLISION_RADIUS = 0.2  # m, the paper's mu
+
+
+def fault_row(name: str, fault: Fault, log: RunLog) -> dict[str, Any]:
+    """Safety and recovery numbers of one faulted run (from ground truth)."""
+    t = log.column("t")
+    end = fault.start + (0.0 if fault.kind == "leader_stop" else fault.duration)
+    ex, ey = np.abs(log.column("eps_x")), np.abs(log.column("eps_y"))
+    during = (t >= fault.start) & (t <= end + 3.0)
+    ok = (ex < 0.05) & (ey < 0.05)
+    recovered = math.nan
+    after = np.nonzero(t >= end)[0]
+    for i in after:  # first time from which the error stays small for 2 s
+        window = (t >= t[i]) & (t <= t[i] + 2.0)
+        if t[i] + 2.0 <= t[-1] and ok[window].all():
+            recovered = float(t[i] - end)
+            break
+    return {
+        "fault": name,
+        "follower": log.follower,
+        "min_distance_m": float(log.column("distance").min()),
+        "collision": bool(log.column("distance").min() < COLLISION_RADIUS),
+        "max_abs_eps_x_m": float(ex[during].max()),
+        "max_abs_eps_y_m": float(ey[during].max()),
+        "recovery_s": recovered,
+        "max_v_f": float(np.abs(log.column("v_f")).max()),
+        "finite_commands": bool(
+            np.isfinite(log.column("v_f")).all() and np.isfinite(log.column("omega_f")).all()
+        ),
+    }
+
+
+def fault_table(
+    ekf: LeaderEkfSettings, workers: int = 1, progress: Callable[[int], object] | None = None
+) -> list[dict[str, Any]]:
+    """Every fault case for both followers on the ``faults`` scenario."""
+    base = builtin_scenarios()["faults"]
+    jobs = []
+    names = []
+    for name, fault in FAULT_CASES:
+        sc = base.with_(name=f"faults_{fault.kind}", faults=(fault,))
+        for follower in ("oisac", "ekf"):
+            jobs.append((sc, follower, ekf if follower == "ekf" else None, sc.seed))
+            names.append((name, fault))
+    logs = run_many(jobs, workers, progress)
+    return [fault_row(name, fault, log) for (name, fault), log in zip(names, logs, strict=True)]
 
 
 def braking_sweep(

@@ -263,6 +263,10 @@ def run_experiments(
     _atomic_json(mpath, metrics)
     _plot_braking(braking, out / "braking.png")
 
+    # faults (safety and recovery)
+    metrics["faults"] = fm.fault_table(ekf, workers, stage("faults", 2 * len(fm.FAULT_CASES)))
+    _atomic_json(mpath, metrics)
+
     # display delay (Table III)
     metrics["display_delay"] = fm.display_delay_table()
     _atomic_json(mpath, metrics)
@@ -310,6 +314,9 @@ def _goals(m: dict[str, Any]) -> list[dict[str, Any]]:
         {"goal": "ablation: start-stop failure without the smoother",
          "measured": {"stops": ab["without_smoother"]["stops_after_moving"], "marker_rate": round(ab["without_smoother"]["marker_rate"], 3)},
          "met": ab["without_smoother"]["stops_after_moving"] > ab["with_smoother"]["stops_after_moving"]},
+        {"goal": "faults: the follower never comes closer than the collision radius and recovers",
+         "measured": round(min(r["min_distance_m"] for r in m["faults"] if r["follower"] == "oisac"), 3),
+         "met": all(not r["collision"] and r["recovery_s"] == r["recovery_s"] for r in m["faults"] if r["follower"] == "oisac")},
         {"goal": "ablation: queue 50 grows display delay and formation error",
          "measured": round(q["queue_50"]["mean_display_delay_s"], 3),
          "met": q["queue_50"]["mean_display_delay_s"] > 10 * q["queue_1"]["mean_display_delay_s"]},

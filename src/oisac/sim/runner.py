@@ -20,12 +20,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
 from oisac.estimation.leader import LeaderEkfSettings
+from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
@@ -34,7 +36,7 @@ from oisac.sensing.geometry import Mount, RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
-from oisac.sim.scenario import Scenario
+from oisac.sim.scenario import Fault, Scenario
 
 __all__ = ["RunLog", "simulate"]
 
@@ -92,6 +94,30 @@ def _camera_view(s: np.ndarray, yaw: float, mount: Mount) -> RelativePose:
     c, sn = math.cos(-yaw), math.sin(-yaw)
     px, py = s[0] - mount.d_f, s[1]
     return RelativePose(mount.d_f + c * px - sn * py, sn * px + c * py, float(s[2]) - yaw)
+
+
+def _apply_faults(
+    image: np.ndarray, points: np.ndarray, active: list[Fault], layout: ScreenLayout
+) -> np.ndarray:
+    """Occlusion (marker B covered by a dark object) and glare (a saturated patch on the screen)."""
+    if not any(f.kind in ("occlusion", "glare") for f in active):
+        return image
+    out = image.copy()
+    span = float(np.hypot(*(points[1] - points[0])))  # A to B, image pixels
+    for f in active:
+        if f.kind == "occlusion":
+            half = 0.7 * span * layout.marker_w_px / (layout.l1_m / layout.pitch_x_m)
+            x, y = points[1]
+            cv2.rectangle(
+                out, (int(x - half), int(y - half)), (int(x + half), int(y + half)), (20, 20, 20), -1
+            )
+        elif f.kind == "glare":
+            centre = points.mean(axis=0) + np.array([0.15 * span, -0.1 * span])
+            axes = (max(1, int(f.level * span)), max(1, int(0.6 * f.level * span)))
+            cv2.ellipse(
+                out, (int(centre[0]), int(centre[1])), axes, 20, 0, 360, (255, 255, 255), -1, cv2.LINE_AA
+            )
+    return out
 
 
 def _profile_target(scenario: Scenario, t: float) -> tuple[float, float, np.ndarray]:
@@ -160,6 +186,8 @@ def simulate(
         mount,
     )
     shake = _Shake(scenario.camera.shake, rng)
+    fault_rng = np.random.default_rng(np.random.SeedSequence([scenario.seed if seed is None else seed, 11]))
+    lost = True
     log = log or RunLog(scenario, follower)
     log.ekf_settings = ekf_settings if follower == "ekf" else None
 
@@ -178,7 +206,8 @@ def simulate(
     for k in range(n_steps + 1):
         t = k * SUBSTEP
         if t >= next_pub - 1e-9:
-            gap = np.array(_profile_target(scenario, t)[:2]) - u_leader
+            stopped = any(f.kind == "leader_stop" and f.active(t) for f in scenario.faults)
+            gap = (np.zeros(2) if stopped else np.array(_profile_target(scenario, t)[:2])) - u_leader
             state = (
                 int(np.sign(gap[0])) if abs(gap[0]) > 1e-6 else 0,
                 int(np.sign(gap[1])) if abs(gap[1]) > 1e-6 else 0,
@@ -189,7 +218,8 @@ def simulate(
         if frame_now:
             next_frame += frame_every
         # a frame is used if the next one comes after the next control step
-        if frame_now and (all_frames or next_frame > next_control + 1e-9):
+        use_frame = frame_now and (all_frames or next_frame > next_control + 1e-9)
+        if use_frame:
             msg = pipeline.shown(t)
             msg_id = -1 if msg is None else msg.seq
             if msg is None:
@@ -217,7 +247,13 @@ def simulate(
             shot = camera.capture(
                 screen, _camera_view(s_true, shake.angle(), mount), effects, screen_id=msg_id
             )
-            result = receiver.receive(shot.image)
+            active = [f for f in scenario.faults if f.active(t)]
+            lost = any(f.kind == "dropout" for f in active) or any(
+                f.kind == "frame_drop" and fault_rng.random() < f.level for f in active
+            )
+        if use_frame and not lost:  # a camera dropout or a dropped frame gives the follower nothing
+            image = _apply_faults(shot.image, shot.points, active, renderer.layout)
+            result = receiver.receive(image)
             brain.observe(t, result)
             err = float(np.abs(result.points - shot.points).max()) if result.points is not None else math.nan
             log.frames.append(
@@ -232,7 +268,7 @@ def simulate(
                 }
             )
             if frame_hook is not None:
-                frame_hook(t, shot.image, result)
+                frame_hook(t, image, result)
         if t >= next_control - 1e-9:
             next_control += CONTROL_DT
             v_t, w_t, s_bar = _profile_target(scenario, t)
@@ -279,12 +315,16 @@ def simulate(
                     "markers": float(frame_ok),
                     "packet": float(u_hat_meas is not None),
                     "visible": float(vis.ok),
+                    "distance": float(np.hypot(*(leader_pose[:2] - follower_pose[:2]))),
+                    "fault": float(any(f.active(t) for f in scenario.faults)),
                 }
             )
-        # leader: its own acceleration limits toward the profile's command
+        # leader: its own acceleration limits toward the profile's command (or a dead stop)
         v_t, w_t, _ = _profile_target(scenario, t)
         step = accel * SUBSTEP
         u_leader = u_leader + np.clip(np.array([v_t, w_t]) - u_leader, -step, step)
+        if any(f.kind == "leader_stop" and f.active(t) for f in scenario.faults):
+            u_leader = np.zeros(2)
         # follower base: first-order response to the command; acceleration shakes the camera
         a = (u_cmd - u_base) / BASE_LAG
         u_base = u_base + a * SUBSTEP

@@ -30,7 +30,15 @@ from typing import Any
 
 from oisac.errors import ConfigError
 
-__all__ = ["CameraSettings", "FollowerSettings", "Scenario", "Segment", "builtin_scenarios", "load_scenario"]
+__all__ = [
+    "CameraSettings",
+    "Fault",
+    "FollowerSettings",
+    "Scenario",
+    "Segment",
+    "builtin_scenarios",
+    "load_scenario",
+]
 
 V_MAX, OMEGA_MAX = 0.6, 0.2  # SPEC limits the leader's profile must respect
 
@@ -94,6 +102,36 @@ class CameraSettings:
     exposure: float = 0.012
 
 
+FAULT_KINDS = ("dropout", "frame_drop", "occlusion", "glare", "leader_stop")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Something that goes wrong during a run.
+
+    Attributes:
+        kind: ``dropout`` (the camera delivers no image), ``frame_drop`` (each frame lost
+            with probability ``level``), ``occlusion`` (marker B covered), ``glare`` (a bright
+            patch over part of the screen, ``level`` its size as a fraction of the screen
+            width), or ``leader_stop`` (the leader stops dead, ignoring its deceleration limit,
+            and stays stopped).
+        start: Seconds into the run.
+        duration: Seconds (``leader_stop`` lasts to the end).
+        level: Kind-specific strength in [0, 1].
+    """
+
+    kind: str
+    start: float
+    duration: float = 1.0
+    level: float = 0.5
+
+    def active(self, t: float) -> bool:
+        """Whether the fault is in force at time ``t``."""
+        if self.kind == "leader_stop":
+            return t >= self.start
+        return self.start <= t < self.start + self.duration
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A closed-loop scenario.
@@ -110,6 +148,7 @@ class Scenario:
         camera: Camera options.
         seed: Base seed of the run's random streams.
         description: Free text.
+        faults: Faults injected during the run (``[[fault]]`` tables).
     """
 
     name: str
@@ -123,6 +162,7 @@ class Scenario:
     camera: CameraSettings = field(default_factory=CameraSettings)
     seed: int = 1
     description: str = ""
+    faults: tuple[Fault, ...] = ()
 
     def segment_at(self, t: float) -> tuple[int, Segment]:
         """Index and segment in force at time ``t`` (seconds)."""
@@ -223,7 +263,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     """
     top = _Reader(source, data)
     top.check_keys(
-        {"name", "description", "duration", "s0", "seed", "segment", "display", "follower", "camera"}
+        {"name", "description", "duration", "s0", "seed", "segment", "display", "follower", "camera", "fault"}
     )
     name = data.get("name")
     if not isinstance(name, str) or not name:
@@ -244,6 +284,23 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
                 v=r.number("v", None, -V_MAX, V_MAX),
                 omega=r.number("omega", 0.0, -OMEGA_MAX, OMEGA_MAX),
                 s_bar=r.pose("s_bar", None),
+            )
+        )
+    faults = []
+    raw_faults = data.get("fault", [])
+    if not isinstance(raw_faults, list):
+        raise ConfigError(f"{source}: fault must be an array of tables ([[fault]])")
+    for k, raw in enumerate(raw_faults):
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{source}: fault[{k}] must be a table")
+        r = _Reader(source, raw, f"fault[{k}].")
+        r.check_keys({"kind", "start", "duration", "level"})
+        faults.append(
+            Fault(
+                kind=r.choice("kind", "", FAULT_KINDS),
+                start=r.number("start", None, 0.0, 3600.0),
+                duration=r.number("duration", 1.0, 0.0, 3600.0),
+                level=r.number("level", 0.5, 0.0, 1.0),
             )
         )
     disp = top.sub("display")
@@ -279,6 +336,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             shake=cam.number("shake", 0.015, 0.0, 1.0),
             exposure=cam.number("exposure", 0.012, 0.0, 0.2),
         ),
+        faults=tuple(faults),
     )
 
 
