@@ -440,6 +440,22 @@ def _report(m: dict[str, Any], link_table: str) -> str:
         )
     lines += [
         "",
+        "## Faults",
+        "",
+        "The leader drives straight at 0.3 m/s in formation (s_bar x = 0.75 m); one fault at 12 s. Ground truth:",
+        f"closest distance between the robots' origins (collision radius {fm.COLLISION_RADIUS} m), the largest formation",
+        "error from the fault to 3 s after it, and the time after it until the error stays below 5 cm for 2 s.",
+        "",
+        "| fault | follower | closest (m) | max abs eps_x (m) | max abs eps_y (m) | recovered after (s) | finite commands |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['fault']} | {r['follower']} | {r['min_distance_m']:.3f} | {r['max_abs_eps_x_m']:.3f} | {r['max_abs_eps_y_m']:.3f} "
+        f"| {_fmt(r['recovery_s'])} | {'yes' if r['finite_commands'] else 'NO'} |"
+        for r in m["faults"]
+    ]
+    lines += [
+        "",
         "![no smoother](ablation_smoother.png)",
         "",
         f"## Link tables ({m['link']['frames_per_point']} frames per point)",
