@@ -153,3 +153,44 @@ def test_cli_frame_and_decode_with_a_key_file(tmp_path, monkeypatch):
     out = io.StringIO()
     decode([cam_png], "default", None, out)  # no key: the authenticated frame is not accepted
     assert json.loads(out.getvalue())["status"] == "bad_packet"
+
+
+def test_a_look_alike_screen_never_takes_over_with_a_key():
+    leader_tx = FrameRenderer(key=KEY, counter=10)
+    impostor_tx = FrameRenderer()  # a real oisac screen without the key, closer and larger
+    cam = CameraModel(np.random.default_rng(7), layout=leader_tx.layout)
+    impostor = cam.capture(
+        impostor_tx.render(Packet(0.5, 0.1, 3)), RelativePose(0.8 + 0.258, 0.25, 0.0), CLEAN
+    )
+    leader = cam.capture(
+        leader_tx.render(Packet(0.2, 0.0)),
+        RelativePose(1.4 + 0.258, -0.3, 0.0),
+        CLEAN,
+        background=impostor.image,
+    )
+    keyless = Receiver().receive(leader.image)
+    assert (
+        keyless.points is not None and np.abs(keyless.points - impostor.points).max() < 1.0
+    )  # the largest wins
+    keyed = Receiver(key=KEY).receive(leader.image)
+    assert (
+        keyed.status == "ok" and keyed.packet is not None and abs(keyed.packet.v - 0.2) <= 0.6 / 1023 + 1e-9
+    )
+    assert np.abs(keyed.points - leader.points).max() < 0.5
+
+
+def test_authenticated_follower_takes_pose_only_from_accepted_packets():
+    from oisac.control.follower import Follower, FollowerConfig
+    from oisac.link.receiver import RxResult
+    from oisac.sensing.camera import CameraIntrinsics
+    from oisac.sensing.geometry import Mount, screen_points_camera
+
+    intr, lay = CameraIntrinsics.default(), FrameRenderer().layout
+    pts = intr.project(screen_points_camera(RelativePose(0.9, 0.0, 0.0), lay, Mount(), lay.marker_centres_px))
+    f = Follower(FollowerConfig(authenticated=True), intr, lay)
+    f.observe(0.0, RxResult("bad_packet", pts, None, "authentication failed"))
+    f.step(0.0, np.array([0.75, 0.0, 0.0]))
+    assert f.s_meas is None
+    f.observe(0.1, RxResult("ok", pts, Packet(0.1, 0.0, 1)))
+    f.step(0.1, np.array([0.75, 0.0, 0.0]))
+    assert f.s_meas is not None and abs(f.s_meas[0] - 0.9) < 1e-6

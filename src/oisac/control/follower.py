@@ -50,6 +50,8 @@ class FollowerConfig:
         actuation_delay: From the control step to the base moving, seconds (half a period plus
             the base's response time).
         estimator: Pose estimator, ``"planar"`` or ``"paper"``.
+        authenticated: The link has a key: take the pose only from frames whose packet was
+            accepted, so that a look-alike screen never becomes the pose measurement.
         gains: Control gains.
         limits: Velocity and acceleration limits.
         ekf: Noise settings of the EKF follower.
@@ -65,6 +67,7 @@ class FollowerConfig:
     link_latency: float = 0.085
     actuation_delay: float = 0.1
     estimator: str = "planar"
+    authenticated: bool = False
     gains: Gains = field(default_factory=Gains)
     limits: VelocityLimits = field(default_factory=VelocityLimits)
     ekf: LeaderEkfSettings = field(default_factory=LeaderEkfSettings)
@@ -149,7 +152,7 @@ class Follower:
         newest = self._newest
         if newest is not None and newest[0] > t - cfg.period - 1e-9:
             t_frame, result = newest
-            if result.points is not None:
+            if result.points is not None and (result.packet is not None or not cfg.authenticated):
                 ideal = self.intrinsics.undistort_points(result.points)
                 est = estimate_pose(ideal, self.intrinsics, self.layout, self.mount, method=cfg.estimator)
                 if est is not None and np.isfinite(est.pose.as_array()).all():

@@ -239,4 +239,11 @@ def find_screen(
         quads.sort(key=lambda q: float(np.abs(centres(q) - previous).sum()))
     else:
         quads.sort(key=lambda q: -float(cv2.contourArea(centres(q)[[0, 1, 3, 2]].astype(np.float32))))
-    return quads
+    # one marker can give two nested candidates, so one screen can give several quadruples:
+    # keep the first of each, so that a second screen is not crowded out of the short list
+    distinct: list[tuple[MarkerCandidate, ...]] = []
+    for q in quads:
+        pts = centres(q)
+        if all(np.abs(pts - centres(d)).max() > 0.25 * min(x.size for x in d) for d in distinct):
+            distinct.append(q)
+    return distinct

@@ -8,7 +8,7 @@ the whole image only when that fails.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -31,6 +31,7 @@ __all__ = ["Receiver", "RxResult", "RxStatus"]
 RxStatus = Literal["ok", "no_markers", "bad_packet"]
 
 _MIN_STRIPE_SCORE = 0.9
+_MAX_QUADS = 12  # quadruples checked per search; the stripe check is cheap, look-alikes many
 _SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
 
 
@@ -57,6 +58,17 @@ class RxResult:
     timings: dict[str, float] = field(default_factory=dict)
     tracked: bool = False
     contrast: float = 0.0
+
+
+@dataclass(frozen=True)
+class _Found:
+    """A screen found in an image: centres, screen-to-image homography, ring fits, size."""
+
+    points: np.ndarray
+    homography: np.ndarray
+    rings: np.ndarray | None
+    size: float
+    tracked: bool
 
 
 def _nearest_quad(
@@ -157,22 +169,33 @@ class Receiver:
                 f"{self.intrinsics.width}x{self.intrinsics.height}"
             )
         timings = {"gray": time.perf_counter() - t0}
-        quad = self._follow(gray, timings)
-        tracked = quad is not None
-        if quad is None and self._last is not None:
-            quad = self._search(gray, self._window(self._last, gray.shape), timings)
-            tracked = quad is not None
-        if quad is None:
-            quad = self._search(gray, None, timings)
-        if quad is None:
+        first: tuple[_Found, RxResult] | None = None
+        for found in self._screens(gray, timings):
+            result = self._decode(gray, found.points, found.homography, timings, found.tracked)
+            if first is None:
+                first = (found, result)
+            # with a key, a look-alike screen (no or another key) must not take over: keep
+            # looking for the screen whose packet authenticates
+            if self.verifier is None or result.packet is not None:
+                first = (found, result)
+                break
+        if first is None:
             self._last = self._rings = None
             timings["total"] = time.perf_counter() - t0
             return RxResult("no_markers", None, None, "markers not found", timings)
-        points, homography = quad
-        self._last = points
-        result = self._decode(gray, points, homography, timings, tracked)
+        found, result = first
+        self._last, self._rings, self._last_size = found.points, found.rings, found.size
         timings["total"] = time.perf_counter() - t0
         return result
+
+    def _screens(self, gray: np.ndarray, timings: dict[str, float]) -> Iterator[_Found]:
+        """Screens in the image, most likely first: last frame's, then near it, then anywhere."""
+        followed = self._follow(gray, timings)
+        if followed is not None:
+            yield followed
+        if self._last is not None:
+            yield from self._search(gray, self._window(self._last, gray.shape), timings)
+        yield from self._search(gray, None, timings)
 
     def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
         lo = last.min(axis=0)
@@ -186,8 +209,8 @@ class Receiver:
 
     def _search(
         self, gray: np.ndarray, window: tuple[int, int, int, int] | None, timings: dict[str, float]
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Look for the screen in the tracking window, or in the whole image if None."""
+    ) -> Iterator[_Found]:
+        """Screens in the tracking window, or in the whole image if None."""
         if window is None:
             x0, y0, roi = 0, 0, gray
             # a window several markers wide suits near screens; far ones need a small one,
@@ -197,44 +220,40 @@ class Receiver:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
             if roi.shape[0] < 8 or roi.shape[1] < 8:
-                return None
+                return
             blocks = [max(7, int(0.6 * self._last_size) | 1)]
         for block in blocks:
             t = time.perf_counter()
             cands = find_candidates(roi, block, (x0, y0))
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             t = time.perf_counter()
-            found = self._match(gray, cands, tracking=window is not None)
+            for found in self._match(gray, cands, tracking=window is not None):
+                timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+                yield found
+                t = time.perf_counter()
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
-            if found is not None:
-                return found
-        return None
 
-    def _match(
-        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The first candidate quadruple whose stripes all check out, refined to sub-pixel."""
+    def _match(self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool) -> Iterator[_Found]:
+        """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first."""
         if len(cands) < 4:
-            return None
+            return
         if tracking and self._last is not None:
             near = _nearest_quad(cands, self._last, self._last_size)
             quads = [near] if near is not None else []
         else:
             quads = find_screen(gray, cands, self.layout, self._last)
-        for quad in quads[:4]:
+        for quad in quads[:_MAX_QUADS]:
             coarse = np.array([c.centre for c in quad])
             if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
                 continue
-            self._last_size = float(np.mean([c.size for c in quad]))
-            points = coarse
+            points, rings = coarse, None
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
                 rings = self._refine(gray, outer, (-1.25, 0.5))
                 if rings is not None:
-                    self._rings = rings
                     points = diagonal_centres(rings)
-            return points, self._homography(points)
-        return None
+            size = float(np.mean([c.size for c in quad]))
+            yield _Found(points, self._homography(points), rings, size, tracked=tracking)
 
     def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
         """Ring centre lines of the four markers, or None if any is unclear or does not settle.
@@ -256,7 +275,7 @@ class Receiver:
                 return rings
         return None
 
-    def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> tuple[np.ndarray, np.ndarray] | None:
+    def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> _Found | None:
         """Re-fit last frame's rings in place: no contours at all while the screen is steady."""
         if self._rings is None:
             return None
@@ -274,8 +293,7 @@ class Receiver:
             h = self._homography(points)
             if stripe_score(gray, h, self.layout, self._warp()) < _MIN_STRIPE_SCORE:
                 return None
-            self._rings = rings
-            return points, h
+            return _Found(points, h, rings, self._last_size, tracked=True)
         finally:
             timings["follow"] = time.perf_counter() - t
 

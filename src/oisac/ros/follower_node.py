@@ -11,7 +11,9 @@ packet rate, receiver timings).
 
 Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~follower``
 (``oisac``|``ekf``), ``~mode`` (``default``|``paper``), ``~s_bar`` ([x, y, gamma]), ``~period``
-(0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper).
+(0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
+``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
+pose only from frames whose packet was accepted).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import json
 import statistics
 import threading
+from dataclasses import replace
 
 import numpy as np
 import rospy
@@ -28,6 +31,7 @@ from std_msgs.msg import String
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.errors import OisacError
+from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
 from oisac.link.receiver import Receiver
@@ -54,6 +58,13 @@ class FollowerNode:
             estimator=str(rospy.get_param("~estimator", "planar")),
             predict=self.mode is Mode.DEFAULT,
         )
+        key_file = str(rospy.get_param("~key_file", ""))
+        try:
+            self.key = LinkKey.from_file(key_file) if key_file else LinkKey.from_env()
+        except OisacError as err:
+            raise rospy.ROSInitException(str(err)) from None
+        if self.key is not None:
+            self.config = replace(self.config, authenticated=True)
         self._lock = threading.Lock()
         self.receiver: Receiver | None = None
         self.follower: Follower | None = None
@@ -90,7 +101,7 @@ class FollowerNode:
             except OisacError as err:
                 rospy.logerr_throttle(5, f"bad camera_info: {err}")
                 return
-            self.receiver = Receiver(mode=self.mode, intrinsics=intr)
+            self.receiver = Receiver(mode=self.mode, intrinsics=intr, key=self.key)
             self.follower = Follower(self.config, intr, self.layout)
 
     def _on_image(self, msg: Image) -> None:

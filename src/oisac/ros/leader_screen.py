@@ -9,7 +9,8 @@ simulated robot pair.
 Parameters (SPEC defaults): ``~velocity_topic`` (``cmd_vel``), ``~velocity_type``
 (``twist``|``odometry``), ``~queue_size`` (1), ``~mode`` (``default``|``paper``),
 ``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand for the paper's T_tx),
-``~show`` (false: open a full-screen window), ``~publish_image`` (true).
+``~show`` (false: open a full-screen window), ``~publish_image`` (true), ``~key_file``
+(shared key; default ``$OISAC_KEY``; none: unauthenticated).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image
 
+from oisac.errors import OisacError
+from oisac.link.auth import LinkKey
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
 from oisac.ros.convert import array_to_image
@@ -36,7 +39,12 @@ class LeaderScreenNode:
     def __init__(self) -> None:
         self.mode = Mode.parse(str(rospy.get_param("~mode", "default")))
         self.limits = VelocityLimits()
-        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits)
+        key_file = str(rospy.get_param("~key_file", ""))
+        try:
+            key = LinkKey.from_file(key_file) if key_file else LinkKey.from_env()
+        except OisacError as err:
+            raise rospy.ROSInitException(str(err)) from None
+        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits, key=key)
         self.frame_time = float(rospy.get_param("~frame_time", 0.0))
         kind = str(rospy.get_param("~velocity_type", "twist"))
         if kind not in ("twist", "odometry"):
