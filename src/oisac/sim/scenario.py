@@ -255,6 +255,19 @@ class _Reader:
             raise ConfigError(f"{self.source}: unknown field {self.prefix}{unknown[0]} (allowed: {names})")
 
 
+def _tables(data: dict[str, Any], key: str, source: str) -> list[_Reader]:
+    """Readers for an array of tables (``[[key]]``), each naming itself ``key[k].``."""
+    raw = data.get(key, [])
+    if not isinstance(raw, list):
+        raise ConfigError(f"{source}: {key} must be an array of tables ([[{key}]])")
+    out = []
+    for k, table in enumerate(raw):
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: {key}[{k}] must be a table")
+        out.append(_Reader(source, table, f"{key}[{k}]."))
+    return out
+
+
 def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
     """Build a :class:`Scenario` from a parsed TOML document.
 
@@ -269,14 +282,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{source}: name must be a non-empty string")
     duration = top.number("duration", None, 0.0, 3600.0, positive=True)
-    raw_segments = data.get("segment")
-    if not isinstance(raw_segments, list) or not raw_segments:
+    segment_tables = _tables(data, "segment", source)
+    if not segment_tables:
         raise ConfigError(f"{source}: needs at least one [[segment]]")
     segments = []
-    for k, raw in enumerate(raw_segments):
-        if not isinstance(raw, dict):
-            raise ConfigError(f"{source}: segment[{k}] must be a table")
-        r = _Reader(source, raw, f"segment[{k}].")
+    for r in segment_tables:
         r.check_keys({"duration", "v", "omega", "s_bar"})
         segments.append(
             Segment(
@@ -287,13 +297,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             )
         )
     faults = []
-    raw_faults = data.get("fault", [])
-    if not isinstance(raw_faults, list):
-        raise ConfigError(f"{source}: fault must be an array of tables ([[fault]])")
-    for k, raw in enumerate(raw_faults):
-        if not isinstance(raw, dict):
-            raise ConfigError(f"{source}: fault[{k}] must be a table")
-        r = _Reader(source, raw, f"fault[{k}].")
+    for r in _tables(data, "fault", source):
         r.check_keys({"kind", "start", "duration", "level"})
         faults.append(
             Fault(
