@@ -194,3 +194,11 @@ def test_authenticated_follower_takes_pose_only_from_accepted_packets():
     f.observe(0.1, RxResult("ok", pts, Packet(0.1, 0.0, 1)))
     f.step(0.1, np.array([0.75, 0.0, 0.0]))
     assert f.s_meas is not None and abs(f.s_meas[0] - 0.9) < 1e-6
+
+
+def test_forgery_campaign_through_the_full_decoder():
+    from oisac.experiments.security import FORGERY_BOUND, forgery_campaign
+
+    r = forgery_campaign(3000, seed=9)
+    assert r["accepted"] == 0 and r["frames"] == 3000
+    assert FORGERY_BOUND == pytest.approx(6 / 2**24)

@@ -23,6 +23,7 @@ import numpy as np
 
 from oisac.experiments import formation as fm
 from oisac.experiments import link_bench as lb
+from oisac.experiments.security import forgery_campaign
 from oisac.sim.runner import RunLog
 from oisac.sim.scenario import builtin_scenarios
 
@@ -267,6 +268,10 @@ def run_experiments(
     metrics["faults"] = fm.fault_table(ekf, workers, stage("faults", 2 * len(fm.FAULT_CASES)))
     _atomic_json(mpath, metrics)
 
+    # forged frames against a keyed receiver
+    metrics["forgery"] = forgery_campaign(2000 if quick else 20000)
+    _atomic_json(mpath, metrics)
+
     # display delay (Table III)
     metrics["display_delay"] = fm.display_delay_table()
     _atomic_json(mpath, metrics)
@@ -438,6 +443,15 @@ def _report(m: dict[str, Any], link_table: str) -> str:
         lines.append(
             f"| {label.replace('_', ' ')} | {a['mean_display_delay_s']:.3f} | {a['info_age_v_s']} | {segs} |"
         )
+    fg = m["forgery"]
+    lines += [
+        "",
+        "## Forged frames",
+        "",
+        f"{fg['frames']:.0f} forged frames (valid Reed-Solomon codewords with the auth flag, random payload and tag, no key)",
+        f"against a keyed receiver: **{fg['accepted']:.0f} accepted**. Bound per frame {fg['bound_per_frame']:.2e}, one forgery",
+        f"per {fg['hours_to_forgery_at_30fps']:.0f} h of continuous forging at 30 fps. `benchmarks/bench_forgery.py` runs 10^6.",
+    ]
     lines += [
         "",
         "## Faults",

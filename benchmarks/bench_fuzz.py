@@ -1,0 +1,131 @@
+"""Seeded fuzz campaign against the receiver: per-frame time and memory stay bounded.
+
+Frames: cluttered backgrounds with look-alikes, the screen at random poses or absent, random
+mutations (flipped data cells, patches, noise bursts, random arrays of any shape and dtype).
+Reports median / p99 / p99.9 receiver time on the cluttered camera frames, the peak RSS at the
+start and at the end, and any wrong packet or unexpected exception; the slowest frames and any
+failure are written to ``tests/corpus/`` as regression cases (PNG), replayed by
+``tests/test_corpus.py``.
+
+Run:  python benchmarks/bench_fuzz.py [--frames 20000] [--seed 1] [--save-corpus]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import resource
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench_link import machine
+from oisac.errors import InputError
+from oisac.link.packet import Packet
+from oisac.link.receiver import Receiver
+from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.geometry import RelativePose
+from oisac.sim.backgrounds import BackgroundBank
+from oisac.sim.camera_model import CameraEffects, CameraModel
+
+CORPUS = Path(__file__).resolve().parent.parent / "tests" / "corpus"
+
+
+def _rss_mb() -> float:
+    """Resident memory now (not the peak), MB."""
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--save-corpus", action="store_true")
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    tx = FrameRenderer()
+    bank = BackgroundBank(rng)
+    cam = CameraModel(rng, layout=tx.layout, backgrounds=bank)
+    rx = Receiver()
+    times: list[tuple[float, int]] = []
+    wrong = crashes = 0
+    worst: list[tuple[float, np.ndarray]] = []
+    rss0 = None
+    for k in range(args.frames):
+        kind = k % 5
+        sent = Packet(float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.2, 0.2)), int(rng.integers(4096)))
+        if kind == 4:  # raw random arrays of any shape and dtype
+            shape = tuple(int(v) for v in rng.integers(1, 700, int(rng.integers(1, 3))))
+            if rng.random() < 0.5:
+                shape += (int(rng.integers(1, 6)),)
+            dtype = rng.choice([np.uint8, np.uint16, np.float32, np.int32, np.bool_])
+            img = (rng.random(shape) * (1 if dtype in (np.float32, np.bool_) else 255)).astype(dtype)
+            try:
+                rx.receive(img)
+            except InputError:
+                pass
+            except Exception:
+                crashes += 1
+            continue
+        screen = tx.render(sent)
+        if kind == 1:  # flipped cells
+            x0, y0, x1, y1 = (round(v) for v in tx.layout.data_rect_px)
+            for _ in range(int(rng.integers(1, 30))):
+                cx, cy = int(rng.integers(x0, x1 - 40)), int(rng.integers(y0, y1 - 40))
+                screen[cy : cy + 80, cx : cx + 80] = 255 - screen[cy : cy + 80, cx : cx + 80]
+        d = float(rng.uniform(0.5, 3.0))
+        pose = RelativePose.from_screen_distance(d, math.radians(float(rng.uniform(-60, 60))))
+        if kind == 3:  # no screen in view at all: clutter only
+            pose = RelativePose(1.0, 5.0, 0.0)
+        img = cam.capture(screen, pose, CameraEffects.randomised(rng)).image
+        if kind == 2:  # patches and noise bursts
+            for _ in range(int(rng.integers(1, 6))):
+                s = int(rng.integers(5, 120))
+                x, y = int(rng.integers(0, 640 - s)), int(rng.integers(0, 480 - s))
+                img[y : y + s, x : x + s] = rng.integers(0, 256, (s, s, 3), dtype=np.uint8)
+        rx.reset()  # cold search every time: the expensive path
+        t0 = time.perf_counter()
+        try:
+            r = rx.receive(img)
+        except Exception:
+            crashes += 1
+            worst.append((math.inf, img))
+            continue
+        dt = time.perf_counter() - t0
+        times.append((dt, kind))
+        if r.packet is not None and (
+            abs(r.packet.v - sent.v) > 0.6 / 1023 + 1e-9 or r.packet.seq != sent.seq
+        ):
+            wrong += 1
+            worst.append((math.inf, img))
+        worst.append((dt, img))
+        worst.sort(key=lambda w: -w[0])
+        del worst[5:]
+        if k == min(1000, args.frames // 4):
+            rss0 = _rss_mb()
+    t = np.array([x for x, kind in times]) * 1e3
+    clutter = np.array([x for x, kind in times if kind in (0, 2, 3)]) * 1e3
+    print(f"Machine: {machine()}")
+    print(f"frames: {args.frames} (receiver timed on {t.size} camera frames, cold search each)")
+    med, p99, p999 = np.median(clutter), np.percentile(clutter, 99), np.percentile(clutter, 99.9)
+    ratio = p999 / med
+    print(
+        f"cluttered frames: median {med:.2f} ms, p99 {p99:.2f} ms, p99.9 {p999:.2f} ms ({ratio:.1f}x median)"
+    )
+    early = min(1000, args.frames // 4)
+    print(f"resident memory after {early} frames {rss0 or 0:.0f} MB, at the end {_rss_mb():.0f} MB")
+    print(f"wrong packets accepted: {wrong}; unexpected exceptions: {crashes}")
+    if args.save_corpus:
+        CORPUS.mkdir(exist_ok=True)
+        for i, (_, img) in enumerate(worst):
+            cv2.imwrite(str(CORPUS / f"fuzz_{args.seed}_{i}.png"), img)
+        print(f"wrote {len(worst)} frames to {CORPUS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
