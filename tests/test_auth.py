@@ -201,4 +201,4 @@ def test_forgery_campaign_through_the_full_decoder():
 
     r = forgery_campaign(3000, seed=9)
     assert r["accepted"] == 0 and r["frames"] == 3000
-    assert FORGERY_BOUND == pytest.approx(6 / 2**24)
+    assert pytest.approx(6 / 2**24) == FORGERY_BOUND
