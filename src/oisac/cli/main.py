@@ -34,11 +34,6 @@ def _points(arr: np.ndarray | None) -> list[list[float]] | None:
     return None if arr is None else [[round(float(u), 3), round(float(v), 3)] for u, v in arr]
 
 
-def load_key(path: Path | None) -> LinkKey | None:
-    """The link key from ``path``, else from $OISAC_KEY, else None (no authentication)."""
-    return LinkKey.from_file(path) if path is not None else LinkKey.from_env()
-
-
 def frame(
     v: float,
     omega: float,
@@ -454,9 +449,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "frame":
-            return frame(args.v, args.omega, args.seq, args.mode, args.output, key=load_key(args.key_file))
+            return frame(
+                args.v, args.omega, args.seq, args.mode, args.output, key=LinkKey.load(args.key_file)
+            )
         if args.command == "decode":
-            return decode(args.images, args.mode, args.camera, key=load_key(args.key_file))
+            return decode(args.images, args.mode, args.camera, key=LinkKey.load(args.key_file))
         if args.command == "link-bench":
             return link_bench(args.frames, args.out, args.seed, args.workers, args.distances, args.angles)
         if args.command == "experiments":

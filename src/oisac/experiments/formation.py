@@ -18,7 +18,7 @@ import numpy as np
 
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.sim.display import DisplayPipeline, DisplaySettings
-from oisac.sim.runner import RunLog, simulate
+from oisac.sim.runner import RunLog, simulate, steady_errors
 from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
 
 __all__ = [
@@ -38,18 +38,6 @@ PAPER_TABLE_III = {1: 0.06, 10: 0.67, 20: 1.38, 30: 2.03, 40: 2.55, 50: 3.21}
 BRAKING_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 EKF_GRID_Q = (1e-4, 1e-3, 1e-2, 1e-1)  # q_v = q_omega candidates, (m/s^2)^2/Hz and (rad/s^2)^2/Hz
 EKF_GRID_R = ((0.005, 0.01), (0.02, 0.04))  # (r_xy m, r_gamma rad) candidates
-
-
-def steady_errors(log: RunLog, after: float) -> dict[str, float]:
-    """Largest and RMS true formation errors from ``after`` seconds on."""
-    t = log.column("t")
-    sel = t >= after
-    out = {}
-    for name in ("eps_x", "eps_y", "eps_gamma"):
-        col = log.column(name)[sel]
-        out[f"{name}_max_abs"] = float(np.abs(col).max())
-        out[f"{name}_rms"] = float(np.sqrt(np.mean(col**2)))
-    return out
 
 
 def segment_errors(log: RunLog, skip: float = 0.0) -> list[dict[str, float]]:

@@ -79,6 +79,11 @@ class LinkKey:
         text = os.environ.get(name)
         return None if text is None else cls.parse(text, f"${name}")
 
+    @classmethod
+    def load(cls, path: str | Path | None) -> LinkKey | None:
+        """The key from ``path`` if given, else from $OISAC_KEY, else None (no authentication)."""
+        return cls.from_file(path) if path else cls.from_env()
+
     def tag(self, payload: bytes, counter: int) -> bytes:
         """The truncated MAC over a payload and its full counter."""
         msg = _DOMAIN + payload + counter.to_bytes(8, "big")

@@ -60,7 +60,7 @@ class FollowerNode:
         )
         key_file = str(rospy.get_param("~key_file", ""))
         try:
-            self.key = LinkKey.from_file(key_file) if key_file else LinkKey.from_env()
+            self.key = LinkKey.load(key_file)
         except OisacError as err:
             raise rospy.ROSInitException(str(err)) from None
         if self.key is not None:

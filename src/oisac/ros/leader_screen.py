@@ -41,7 +41,7 @@ class LeaderScreenNode:
         self.limits = VelocityLimits()
         key_file = str(rospy.get_param("~key_file", ""))
         try:
-            key = LinkKey.from_file(key_file) if key_file else LinkKey.from_env()
+            key = LinkKey.load(key_file)
         except OisacError as err:
             raise rospy.ROSInitException(str(err)) from None
         self.renderer = FrameRenderer(mode=self.mode, limits=self.limits, key=key)

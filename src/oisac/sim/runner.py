@@ -38,7 +38,7 @@ from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
 from oisac.sim.scenario import Fault, Scenario
 
-__all__ = ["RunLog", "simulate"]
+__all__ = ["RunLog", "simulate", "steady_errors", "summary"]
 
 SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the base's lag)
 CONTROL_DT = 0.1  # s, the paper's control period
@@ -341,15 +341,21 @@ def simulate(
     return log
 
 
-def summary(log: RunLog, settle: float = 20.0) -> dict[str, Any]:
-    """Headline numbers of a run: steady formation errors after ``settle`` seconds, link rates."""
-    t = log.column("t")
-    after = t >= settle
-    out: dict[str, Any] = {"follower": log.follower, "scenario": log.scenario.name}
+def steady_errors(log: RunLog, after: float) -> dict[str, float]:
+    """Largest and RMS true formation errors from ``after`` seconds on (NaN if no rows)."""
+    sel = log.column("t") >= after
+    out = {}
     for name in ("eps_x", "eps_y", "eps_gamma"):
-        col = log.column(name)[after]
+        col = log.column(name)[sel]
         out[f"{name}_max_abs"] = float(np.abs(col).max()) if col.size else math.nan
         out[f"{name}_rms"] = float(np.sqrt(np.mean(col**2))) if col.size else math.nan
+    return out
+
+
+def summary(log: RunLog, settle: float = 20.0) -> dict[str, Any]:
+    """Headline numbers of a run: steady formation errors after ``settle`` seconds, link rates."""
+    out: dict[str, Any] = {"follower": log.follower, "scenario": log.scenario.name}
+    out.update(steady_errors(log, settle))
     frames = log.frames
     out["frames"] = len(frames)
     out["packet_rate"] = float(np.mean([f["ok"] for f in frames])) if frames else math.nan
