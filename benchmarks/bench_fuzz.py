@@ -54,8 +54,10 @@ def main() -> int:
     times: list[tuple[float, int]] = []
     wrong = crashes = 0
     worst: list[tuple[float, np.ndarray]] = []
-    rss0 = None
+    rss: list[tuple[int, float]] = []  # (frames done, MB), ten checkpoints
     for k in range(args.frames):
+        if k % max(args.frames // 10, 1) == 0 and k:
+            rss.append((k, _rss_mb()))
         kind = k % 5
         sent = Packet(float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.2, 0.2)), int(rng.integers(4096)))
         if kind == 4:  # raw random arrays of any shape and dtype
@@ -105,8 +107,6 @@ def main() -> int:
         worst.append((dt, img))
         worst.sort(key=lambda w: -w[0])
         del worst[5:]
-        if k == min(1000, args.frames // 4):
-            rss0 = _rss_mb()
     t = np.array([x for x, kind in times]) * 1e3
     clutter = np.array([x for x, kind in times if kind in (0, 2, 3)]) * 1e3
     print(f"Machine: {machine()}")
@@ -116,8 +116,10 @@ def main() -> int:
     print(
         f"cluttered frames: median {med:.2f} ms, p99 {p99:.2f} ms, p99.9 {p999:.2f} ms ({ratio:.1f}x median)"
     )
-    early = min(1000, args.frames // 4)
-    print(f"resident memory after {early} frames {rss0 or 0:.0f} MB, at the end {_rss_mb():.0f} MB")
+    rss.append((args.frames, _rss_mb()))
+    print("resident memory (frames: MB): " + ", ".join(f"{n}: {mb:.0f}" for n, mb in rss))
+    half = [mb for n, mb in rss if n >= args.frames // 2]
+    print(f"growth over the second half: {half[-1] - half[0]:+.1f} MB")
     print(f"wrong packets accepted: {wrong}; unexpected exceptions: {crashes}")
     if args.save_corpus:
         CORPUS.mkdir(exist_ok=True)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
@@ -29,6 +28,8 @@ _HOLE_RATIO = (0.12, 0.8)
 _CORE_RATIO = (0.02, 0.45)
 _MIN_AREA_PX = 20.0
 _MAX_CANDIDATES = 40
+_SPECKLE_WINDOW = 9  # pixels
+_SPECKLE_DENSITY = 0.15  # fraction of corner pixels in the window above which it is noise
 
 
 @dataclass(frozen=True)
@@ -59,41 +60,37 @@ def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 
         Candidates in full-image pixel coordinates, largest first, at most 40.
     """
     binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -8)
+    _clear_speckle(binary)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
-    hier = hierarchy[0]
-    # only parents of contours that have children can be three deep; most clutter is not
-    parents = hier[hier[:, 2] >= 0, 3]
-    deep = np.unique(parents[parents >= 0])
+    # clutter gives thousands of contours: all areas and nesting tests at once, in numpy,
+    # and the per-contour calls only for the few that nest three deep with the right areas
+    parent = hierarchy[0][:, 3]
+    areas = _contour_areas(contours)
+    hole = _largest_children(parent, areas)
+    core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
+    ok = (areas >= _MIN_AREA_PX) & (core >= 0)
+    ratio_hole = areas[hole] / np.maximum(areas, 1e-9)
+    ratio_core = areas[core] / np.maximum(areas, 1e-9)
+    ok &= (_HOLE_RATIO[0] < ratio_hole) & (ratio_hole < _HOLE_RATIO[1])
+    ok &= (_CORE_RATIO[0] < ratio_core) & (ratio_core < _CORE_RATIO[1])
+    off = np.asarray(offset, dtype=np.float64)
     found: list[MarkerCandidate] = []
-    for i in deep.tolist():
+    for i in np.flatnonzero(ok).tolist():
         cnt = contours[i]
-        child = int(hier[i][2])
-        area = cv2.contourArea(cnt)
-        if area < _MIN_AREA_PX:
-            continue
-        hole, hole_area = _largest_child(contours, hier, child)
-        if hole < 0 or int(hier[hole][2]) < 0:
-            continue
-        core, core_area = _largest_child(contours, hier, int(hier[hole][2]))
-        if not (_HOLE_RATIO[0] < hole_area / area < _HOLE_RATIO[1]):
-            continue
-        if not (_CORE_RATIO[0] < core_area / area < _CORE_RATIO[1]):
-            continue
         hull = cv2.convexHull(cnt)
-        if area < 0.8 * cv2.contourArea(hull):
+        if areas[i] < 0.8 * cv2.contourArea(hull):
             continue
-        m = cv2.moments(contours[core])
+        m = cv2.moments(contours[int(core[i])])
         if m["m00"] <= 0:
             continue
         core_centre = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
         quad = cv2.approxPolyDP(hull, 0.08 * cv2.arcLength(hull, True), True)
-        off = np.asarray(offset, dtype=np.float64)
         found.append(
             MarkerCandidate(
                 centre=core_centre + off,
-                size=float(np.sqrt(area)),
+                size=float(np.sqrt(areas[i])),
                 quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
             )
         )
@@ -101,15 +98,44 @@ def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 
     return found[:_MAX_CANDIDATES]
 
 
-def _largest_child(contours: Sequence[Any], hier: np.ndarray, first: int) -> tuple[int, float]:
-    best, best_area = -1, 0.0
-    k = first
-    while k >= 0:
-        a = cv2.contourArea(contours[k])
-        if a > best_area:
-            best, best_area = k, a
-        k = int(hier[k][0])
-    return best, best_area
+def _clear_speckle(binary: np.ndarray) -> None:
+    """Blank, in place, regions where the binary image flips in both directions at most pixels.
+
+    A marker is made of bars at least a module wide, so its binary image has such "corner"
+    pixels only at its few ring corners; per-pixel noise (a burst, a texture finer than any
+    readable marker) has them everywhere and would give thousands of contours to trace.
+    """
+    if binary.shape[0] < 2 or binary.shape[1] < 2:
+        return
+    corner = cv2.bitwise_and(
+        cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]), cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1])
+    )
+    density = cv2.blur(corner, (_SPECKLE_WINDOW, _SPECKLE_WINDOW))
+    binary[:-1, :-1][density > _SPECKLE_DENSITY * 255] = 0
+
+
+def _contour_areas(contours: Sequence[np.ndarray]) -> np.ndarray:
+    """Polygon areas of all contours (what ``cv2.contourArea`` gives), by the shoelace formula."""
+    lengths = np.fromiter((len(c) for c in contours), dtype=np.intp, count=len(contours))
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
+    starts = np.zeros(len(contours), dtype=np.intp)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    nxt = np.arange(1, len(pts) + 1)
+    nxt[starts + lengths - 1] = starts  # each contour closes on its first point
+    x, y = pts[:, 0], pts[:, 1]
+    return np.asarray(0.5 * np.abs(np.add.reduceat(x * y[nxt] - x[nxt] * y, starts)), dtype=np.float64)
+
+
+def _largest_children(parent: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """Index of each contour's largest child (ties: the higher index), -1 if none."""
+    best = np.full(len(parent), -1, dtype=np.intp)
+    children = np.flatnonzero(parent >= 0)
+    if children.size:
+        order = children[np.lexsort((areas[children], parent[children]))]
+        p = parent[order]
+        last = np.append(p[1:] != p[:-1], True)
+        best[p[last]] = order[last]
+    return best
 
 
 def _count_white_runs(profile: np.ndarray) -> int:
@@ -142,16 +168,18 @@ def _pair_kinds(
     expected = {r: layout.stripes_short for r in range(short - 1, short + 2)}
     expected.update({r: layout.stripes_long for r in range(max(short + 2, long - 3), long + 2)})
     kinds: dict[tuple[int, int], int] = {}
-    for i, j in itertools.combinations(range(len(cands)), 2):
-        a, b = cands[i], cands[j]
-        ratio = a.size / b.size
-        dist = float(np.hypot(*(b.centre - a.centre)))
-        mean_size = 0.5 * (a.size + b.size)
-        if not (0.4 < ratio < 2.5) or not (1.5 * mean_size < dist < 10 * mean_size):
-            continue
-        n = int(2 * dist) + 1
-        t = np.linspace(0.0, 1.0, n)[:, None]
-        runs = _count_white_runs(sample(gray, a.centre + t * (b.centre - a.centre)))
+    if len(cands) < 2:
+        return kinds
+    centres = np.array([c.centre for c in cands])
+    sizes = np.array([c.size for c in cands])
+    ii, jj = np.triu_indices(len(cands), 1)
+    ratio = sizes[ii] / sizes[jj]
+    dist = np.hypot(*(centres[jj] - centres[ii]).T)
+    mean_size = 0.5 * (sizes[ii] + sizes[jj])
+    near = (ratio > 0.4) & (ratio < 2.5) & (1.5 * mean_size < dist) & (dist < 10 * mean_size)
+    for i, j, d in zip(ii[near].tolist(), jj[near].tolist(), dist[near].tolist(), strict=True):
+        t = np.linspace(0.0, 1.0, int(2 * d) + 1)[:, None]
+        runs = _count_white_runs(sample(gray, centres[i] + t * (centres[j] - centres[i])))
         if runs in expected:
             kinds[(i, j)] = expected[runs]
     return kinds
@@ -163,11 +191,13 @@ def _order_quad(pts: np.ndarray) -> list[int] | None:
     top = sorted(by_y[:2].tolist(), key=lambda n: pts[n, 0])
     bottom = sorted(by_y[2:].tolist(), key=lambda n: pts[n, 0])
     order = [top[0], top[1], bottom[0], bottom[1]]
-    ring = pts[[order[0], order[1], order[3], order[2]]]
-    e = np.roll(ring, -1, axis=0) - ring  # edge vectors
-    f = np.roll(e, -1, axis=0)
-    cross = (e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]).tolist()
-    if not (all(c > 0 for c in cross) or all(c < 0 for c in cross)):
+    ring = pts[[order[0], order[1], order[3], order[2]]].tolist()
+    signs = set()
+    for k in range(4):  # sign of the turn at each corner
+        (x0, y0), (x1, y1), (x2, y2) = ring[k], ring[(k + 1) % 4], ring[(k + 2) % 4]
+        cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)
+        signs.add(cross > 0 if cross != 0 else None)
+    if None in signs or len(signs) > 1:
         return None
     return order
 
