@@ -202,3 +202,100 @@ def test_forgery_campaign_through_the_full_decoder():
     r = forgery_campaign(3000, seed=9)
     assert r["accepted"] == 0 and r["frames"] == 3000
     assert pytest.approx(6 / 2**24) == FORGERY_BOUND
+
+
+class _Clock:
+    """A settable clock, seconds."""
+
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _leader_bits(leader: FrameRenderer, v: float) -> np.ndarray:
+    """The coded bits of the leader's next frame (the renderer picks its counter)."""
+    leader.data_matrix(Packet(v, 0.0))
+    return encode_default(Packet(v, 0.0), LIM, KEY, leader.counter - 1)
+
+
+def test_clock_counters_survive_restarts_of_either_robot():
+    t0 = 1_765_000_000.0  # a Unix time: counters far beyond 4096
+    leader_clock, follower_clock = _Clock(t0), _Clock(t0 + 0.05)
+    leader = FrameRenderer(key=KEY, clock=leader_clock)
+    first = _leader_bits(leader, 0.3)
+    assert leader.counter - 1 == int(t0 * 1000)  # milliseconds of the leader's clock
+    # a plain-counter receiver starting now cannot place the high bits; a clock one can
+    with pytest.raises(DecodeError):
+        decode_default(first, None, LIM, FreshnessVerifier(KEY))
+    follower = FreshnessVerifier(KEY, clock=follower_clock)
+    assert decode_default(first, None, LIM, follower).v == pytest.approx(0.3, abs=1e-3)
+    assert follower.last == int(t0 * 1000)
+    for k in range(40):
+        leader_clock.t += 1 / 16
+        follower_clock.t += 1 / 16
+        if k == 20:  # the follower restarts: a new verifier, no saved state
+            follower = FreshnessVerifier(KEY, clock=follower_clock)
+        got = decode_default(_leader_bits(leader, 0.01 * k), None, LIM, follower)
+        assert got.v == pytest.approx(0.01 * k, abs=1e-3)
+    # the leader restarts with a fresh counter; its clock makes the next counters newer
+    leader = FrameRenderer(key=KEY, clock=leader_clock)
+    leader_clock.t += 2.0
+    follower_clock.t += 2.0
+    assert decode_default(_leader_bits(leader, -0.2), None, LIM, follower).v == pytest.approx(-0.2, abs=1e-3)
+    # within one millisecond the counter still advances by one per frame
+    a, b = _leader_bits(leader, 0.0), _leader_bits(leader, 0.0)
+    assert decode_default(a, None, LIM, follower).seq != decode_default(b, None, LIM, follower).seq
+
+
+@pytest.mark.parametrize(
+    ("age", "accepted"),
+    [(-0.4, True), (0.0, True), (2.5, True), (7.5, True), (-0.7, False), (8.0, False), (60.0, False)],
+)
+def test_clock_counters_accept_only_a_bounded_age(age, accepted):
+    """``age``: how old the frame's counter is on the receiver's clock (negative: leader ahead)."""
+    now = 1_765_000_123.456
+    counter = int((now - age) * 1000)
+    bits = encode_default(Packet(0.2, 0.0), LIM, KEY, counter)
+    ver = FreshnessVerifier(KEY, clock=_Clock(now), max_lead=0.5)
+    if accepted:
+        decode_default(bits, None, LIM, ver)
+        assert ver.last == counter
+    else:
+        with pytest.raises(DecodeError):
+            decode_default(bits, None, LIM, ver)
+        assert ver.last is None
+
+
+def test_clock_counters_refuse_replays_and_bad_settings():
+    now = _Clock(1_765_000_000.0)
+    ver = FreshnessVerifier(KEY, clock=now)
+    recorded = [encode_default(Packet(0.1, 0.0), LIM, KEY, int(now.t * 1000) + 60 * k) for k in range(5)]
+    for bits in recorded:
+        decode_default(bits, None, LIM, ver)
+    now.t += 1.0  # played back a second later, still inside the clock window: not newer
+    for bits in recorded:
+        with pytest.raises(DecodeError, match="replayed"):
+            decode_default(bits, None, LIM, ver)
+    for bad in (-0.1, 5.0, math.nan, "1"):
+        with pytest.raises(InputError, match="max_lead"):
+            FreshnessVerifier(KEY, clock=now, max_lead=bad)  # type: ignore[arg-type]
+    for bad_counter in (-1, 1.5, True):
+        with pytest.raises(InputError, match="counter"):
+            FrameRenderer(key=KEY, counter=bad_counter)  # type: ignore[arg-type]
+
+
+def test_clock_counter_frames_through_the_camera_to_a_restarted_receiver():
+    clock = _Clock(1_765_000_000.0)
+    tx = FrameRenderer(key=KEY, clock=clock)
+    cam = CameraModel(np.random.default_rng(2), layout=tx.layout)
+    pose = RelativePose.from_screen_distance(1.2, math.radians(10))
+    for k in range(3):
+        clock.t += 1 / 16
+        img = cam.capture(tx.render(Packet(0.1 * k, 0.05)), pose, CLEAN).image
+        clock.t += 0.1  # the frame reaches the follower's camera a little later
+        r = Receiver(key=KEY, clock=clock).receive(img)  # a fresh receiver every frame
+        assert r.status == "ok" and r.packet is not None
+        assert abs(r.packet.v - 0.1 * k) <= 0.6 / 1023 + 1e-9
+        assert r.packet.seq == tx.counter - 1 - (tx.counter - 1) // 4096 * 4096

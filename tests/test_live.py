@@ -62,6 +62,32 @@ def test_rx_decodes_a_video_file(tmp_path):
         rx(str(tmp_path / "missing.mp4"), "default", None)
 
 
+def test_rx_with_a_key_accepts_only_the_leaders_clock_counter_frames(tmp_path):
+    import cv2
+
+    from oisac.link.auth import LinkKey
+    from oisac.link.packet import Packet
+    from oisac.link.transmitter import FrameRenderer
+
+    key = LinkKey(bytes(range(16)))
+    tx = FrameRenderer(key=key, clock=time.time)  # what `oisac tx --key-file` shows
+    cam = CameraModel(np.random.default_rng(4), layout=tx.layout)
+    video = tmp_path / "keyed.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 16, (640, 480))
+    pose = RelativePose.from_screen_distance(1.0, 0.2)
+    for k in range(6):
+        writer.write(cam.capture(tx.render(Packet(0.05 * k, 0.0)), pose, CameraEffects()).image)
+        time.sleep(0.002)
+    writer.release()
+    results = {}
+    for name, k in (("leader", key), ("other", LinkKey(bytes(range(1, 17)))), ("none", None)):
+        out = io.StringIO()
+        assert rx(str(video), "default", None, out=out, key=k) == 0
+        results[name] = [json.loads(line)["status"] for line in out.getvalue().splitlines()]
+    assert results["leader"].count("ok") >= 5
+    assert results["other"] == results["none"] == ["bad_packet"] * 6
+
+
 def _need(tool: str) -> None:
     if shutil.which(tool) is None:
         if os.environ.get("OISAC_REQUIRE_ROS") == "1":

@@ -209,6 +209,44 @@ def test_simulated_loop_over_ros_reaches_formation(ros_env, tmp_path):
     assert counts.get("/sim_pair/formation_error", 0) > 30
 
 
+def test_keyed_link_over_ros_survives_a_follower_restart(ros_env, tmp_path):
+    """Clock counters: a follower started (or restarted) long after the leader still accepts."""
+    import json
+
+    from std_msgs.msg import String
+
+    _, start = ros_env
+    key, other = tmp_path / "link.key", tmp_path / "other.key"
+    key.write_text("00112233445566778899aabbccddeeff\n")
+    other.write_text("ffeeddccbbaa99887766554433221100\n")
+    start("oisac.ros.sim_pair", "sim_pair", scenario="straight")
+    start("oisac.ros.leader_screen", "leader_screen", velocity_topic="leader/cmd_vel", key_file=str(key))
+    follower = start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]", key_file=str(key))
+    start("oisac.ros.follower_node", "eve", key_file=str(other), cmd_topic="eve/cmd_vel")
+    diags: dict[str, list[dict[str, float | None]]] = {"follower": [], "eve": []}
+    for name in diags:
+        rospy.Subscriber(
+            f"/{name}/diagnostics",
+            String,
+            lambda m, n=name: diags[n].append(json.loads(m.data)),
+            queue_size=10,
+        )
+
+    def packet_rates(name: str, since: int) -> list[float]:
+        return [d["packet_rate"] or 0.0 for d in diags[name][since:] if d["frames"]]
+
+    time.sleep(10.0)
+    assert max(packet_rates("follower", 0)) > 0.5  # the leader's counters are far above 4096
+    follower.terminate()
+    follower.wait(timeout=10)
+    time.sleep(1.0)
+    mark = len(diags["follower"])
+    start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]", key_file=str(key))
+    time.sleep(8.0)
+    assert max(packet_rates("follower", mark)) > 0.5  # no saved counter needed
+    assert diags["eve"] and max(packet_rates("eve", 0), default=0.0) == 0.0  # another key: nothing
+
+
 def test_launch_files_resolve_with_the_shipped_package(ros_env):
     from oisac.cli.main import ros_environment
 

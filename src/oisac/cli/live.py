@@ -6,6 +6,7 @@ import json
 import socket
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
@@ -14,6 +15,7 @@ import cv2
 import numpy as np
 
 from oisac.errors import InputError, OisacError
+from oisac.link.auth import LinkKey
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -52,18 +54,19 @@ def _lines(udp_port: int | None) -> Iterator[str]:
             yield data.decode("utf-8", "replace")
 
 
-def tx(mode: str, udp_port: int | None = None, windowed: bool = False) -> int:
+def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: LinkKey | None = None) -> int:
     """Show frames in a full-screen window for velocities read from stdin or a local UDP port.
 
     Each line (or datagram) is ``v omega`` or a JSON object; bad lines are reported on stderr
-    and skipped. Ends at end of input (stdin) or when the window is closed.
+    and skipped. Ends at end of input (stdin) or when the window is closed. With ``key``,
+    frames are authenticated with clock counters (this machine's clock, in milliseconds).
 
     Returns:
         0.
     """
     from oisac.ros.window import FullScreenWindow
 
-    renderer = FrameRenderer(mode=mode)
+    renderer = FrameRenderer(mode=mode, key=key, clock=time.time if key is not None else None)
     limits = VelocityLimits()
     window = FullScreenWindow("oisac tx")
     if windowed:
@@ -95,9 +98,17 @@ def tx(mode: str, udp_port: int | None = None, windowed: bool = False) -> int:
 
 
 def rx(
-    source: str, mode: str, camera: Path | None, max_frames: int | None = None, out: TextIO | None = None
+    source: str,
+    mode: str,
+    camera: Path | None,
+    max_frames: int | None = None,
+    out: TextIO | None = None,
+    key: LinkKey | None = None,
 ) -> int:
     """Decode a live camera (an index) or a video file; one JSON line per frame.
+
+    With ``key``, only authenticated frames with a fresh clock counter are accepted, so this
+    machine's clock must be synchronised with the transmitter's.
 
     Returns:
         0, or 2 if the source cannot be opened.
@@ -107,7 +118,7 @@ def rx(
     if not cap.isOpened():
         raise OisacError(f"cannot open camera or video {source!r}")
     intr = load_camera_info(camera) if camera is not None else None
-    receiver = Receiver(mode=mode, intrinsics=intr)
+    receiver = Receiver(mode=mode, intrinsics=intr, key=key, clock=time.time if key is not None else None)
     cam = intr or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
     k = 0

@@ -418,12 +418,18 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     t.add_argument("--udp", type=int, help="read 'v omega' datagrams on 127.0.0.1:PORT instead of stdin")
     t.add_argument("--windowed", action="store_true", help="a normal window instead of full screen")
+    t.add_argument(
+        "--key-file", type=Path, help="shared key: clock-counter authenticated frames; default $OISAC_KEY"
+    )
 
     x = sub.add_parser("rx", help="decode a live camera or a video file, JSON lines")
     x.add_argument("--camera", dest="source", required=True, help="camera index (0, 1, ...) or video file")
     x.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
     x.add_argument("--frames", type=int, help="stop after this many frames")
+    x.add_argument(
+        "--key-file", type=Path, help="shared key: accept only authenticated frames; default $OISAC_KEY"
+    )
 
     eb = sub.add_parser("export-bag", help="a run's CSV log as a ROS 1 bag (needs ROS)")
     eb.add_argument("log", type=Path, help="CSV written by oisac run / experiments")
@@ -461,9 +467,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command in ("tx", "rx"):
             from oisac.cli import live
 
+            key = LinkKey.load(args.key_file)
             if args.command == "tx":
-                return live.tx(args.mode, args.udp, args.windowed)
-            return live.rx(args.source, args.mode, args.camera_info, args.frames)
+                return live.tx(args.mode, args.udp, args.windowed, key=key)
+            return live.rx(args.source, args.mode, args.camera_info, args.frames, key=key)
         if args.command == "export-bag":
             try:
                 from oisac.ros.bag import export_bag

@@ -6,6 +6,13 @@ counter is the leader's 64-bit frame counter; only its low 12 bits travel (the `
 field). The receiver rebuilds the full counter from those bits and the last one it accepted,
 as AUTOSAR SecOC and MAVLink 2 signing do, and accepts a packet only if the tag verifies and the
 counter is newer. A forged frame passes with probability 2^-24 per candidate counter tried.
+
+Two counter kinds. A plain frame counter (the default) needs the receiver to know roughly
+where it stands: from the last accepted counter, or, at a fresh start, by the counter being
+below 4096. A clock counter, the leader's clock in milliseconds (as MAVLink 2 signing uses a
+timestamp), survives restarts of either robot without saved state: a receiver with a clock
+synchronised to the leader's (NTP or chrony, as a multi-robot ROS setup has anyway) takes
+the high bits from its own clock, and a recording older than about 8 s is refused even then.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +37,7 @@ _MIN_KEY_BYTES = 16
 # counters tried after the expected one: a gap of up to this many wraps (4096 frames each,
 # over 4 minutes at 16 Hz) is recovered, each try adding 2^-24 to the forgery chance
 _MAX_WRAPS = 1
+_CLOCK_CANDIDATES = 2  # clock counters tried: a frame up to 2 x 4.096 s old, less the lead
 
 
 @dataclass(frozen=True)
@@ -95,18 +104,40 @@ class FreshnessVerifier:
 
     Args:
         key: The shared key.
-        last: Last accepted counter. None (a fresh start) accepts a first packet only if its
-            counter is below 4096, since the high bits cannot be known; keep the last
-            accepted counter across restarts and pass it here, which also refuses replays of
-            frames recorded before the restart.
+        last: Last accepted counter. None (a fresh start) with no ``clock`` accepts a first
+            packet only if its counter is below 4096, since the high bits cannot be known;
+            keep the last accepted counter across restarts and pass it here, which also
+            refuses replays of frames recorded before the restart.
+        clock: For clock counters (see :class:`~oisac.link.transmitter.FrameRenderer`): the
+            receiver's clock, seconds on the leader's time base (e.g. ``time.time``). The
+            counter is then looked for in the last 8.192 s before ``clock() + max_lead``.
+        max_lead: How far the leader's clock may be ahead of the receiver's, seconds.
+
+    Raises:
+        InputError: ``max_lead`` is negative, not finite, or over 4 s.
     """
 
-    def __init__(self, key: LinkKey, last: int | None = None) -> None:
+    def __init__(
+        self,
+        key: LinkKey,
+        last: int | None = None,
+        clock: Callable[[], float] | None = None,
+        max_lead: float = 0.5,
+    ) -> None:
+        if not (isinstance(max_lead, int | float) and 0.0 <= max_lead <= 4.0):
+            raise InputError(f"max_lead must be in [0, 4] s, got {max_lead!r}")
         self.key = key
         self.last = last
+        self.clock = clock
+        self.max_lead = float(max_lead)
 
     def candidates(self, seq: int) -> list[int]:
-        """Full counters whose low 12 bits are ``seq``, newest-first order of plausibility."""
+        """Full counters whose low 12 bits are ``seq``, most plausible first."""
+        if self.clock is not None:
+            top = int(round(self.clock() * 1000.0 + self.max_lead * 1000.0))
+            newest = top - (top - seq) % _SEQ_MOD
+            found = [newest - k * _SEQ_MOD for k in range(_CLOCK_CANDIDATES)]
+            return [c for c in found if c >= 0 and (self.last is None or c > self.last)]
         if self.last is None:
             return [seq]
         base = self.last - (self.last % _SEQ_MOD) + seq
@@ -125,11 +156,11 @@ class FreshnessVerifier:
             if hmac.compare_digest(self.key.tag(payload, counter), tag):
                 self.last = counter
                 return counter
-        older = (
-            range(self.last - (self.last - seq) % _SEQ_MOD, -1, -_SEQ_MOD)
-            if self.last is not None
-            else range(0)
-        )
-        if any(hmac.compare_digest(self.key.tag(payload, c), tag) for c in list(older)[: _MAX_WRAPS + 1]):
+        # only to name the failure: is it a recent counter of ours, replayed?
+        older: list[int] = []
+        if self.last is not None:
+            newest_old = self.last - (self.last - seq) % _SEQ_MOD
+            older = [c for c in (newest_old - k * _SEQ_MOD for k in range(_MAX_WRAPS + 1)) if c >= 0]
+        if any(hmac.compare_digest(self.key.tag(payload, c), tag) for c in older):
             raise DecodeError("replayed packet: its counter is not newer than the last accepted")
         raise DecodeError("authentication failed")

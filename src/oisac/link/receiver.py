@@ -97,6 +97,9 @@ class Receiver:
             is undone. None accepts any image size and assumes no distortion.
         key: Shared key (default mode): then only authenticated packets whose counter is
             newer than the last accepted one are accepted.
+        clock: With a key, for a leader sending clock counters: this robot's clock, seconds
+            (e.g. ``time.time``), synchronised with the leader's (see
+            :class:`~oisac.link.auth.FreshnessVerifier`).
     """
 
     def __init__(
@@ -106,11 +109,12 @@ class Receiver:
         limits: VelocityLimits | None = None,
         intrinsics: CameraIntrinsics | None = None,
         key: LinkKey | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.mode = Mode.parse(mode)
         if key is not None and self.mode is not Mode.DEFAULT:
             raise InputError("authenticated packets need the default mode")
-        self.verifier = None if key is None else FreshnessVerifier(key)
+        self.verifier = None if key is None else FreshnessVerifier(key, clock=clock)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics

@@ -7,6 +7,7 @@ screen pixel is either a cell's or a block's exact value).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import cv2
@@ -41,6 +42,10 @@ class FrameRenderer:
             value of the renderer's frame counter instead of the packet's ``seq``.
         counter: The frame counter's first value (keep it across restarts: the receiver
             refuses counters that are not newer).
+        clock: With a key: make the counter a clock counter, the leader's clock in
+            milliseconds (``clock`` returns seconds, e.g. ``time.time``; the counter still
+            advances by at least one per frame). Receivers with a synchronised clock then
+            need no saved state, and a restarted leader needs none either.
     """
 
     def __init__(
@@ -50,13 +55,17 @@ class FrameRenderer:
         limits: VelocityLimits | None = None,
         key: LinkKey | None = None,
         counter: int = 0,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.mode = Mode.parse(mode)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         if key is not None and self.mode is not Mode.DEFAULT:
             raise InputError("authenticated packets need the default mode (paper mode has no room for a tag)")
         self.key = key
+        if isinstance(counter, bool) or not isinstance(counter, int) or counter < 0:
+            raise InputError(f"counter must be a non-negative integer, got {counter!r}")
         self.counter = counter
+        self.clock = clock
         self.limits = limits or VelocityLimits()
         self.cell_modem = CellModem(self.layout.cells_x, self.layout.cells_y)
         self.fft_modem = FftModem()
@@ -98,6 +107,8 @@ class FrameRenderer:
             InputError: The packet is out of range for the mode.
         """
         if self.key is not None:
+            if self.clock is not None:
+                self.counter = max(self.counter, int(self.clock() * 1000.0))
             packet = replace(packet, seq=self.counter % SEQ_MODULUS)
         packet.check(self.limits, self.mode)
         if self.mode is Mode.DEFAULT:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import statistics
 import threading
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -101,7 +102,9 @@ class FollowerNode:
             except OisacError as err:
                 rospy.logerr_throttle(5, f"bad camera_info: {err}")
                 return
-            self.receiver = Receiver(mode=self.mode, intrinsics=intr, key=self.key)
+            self.receiver = Receiver(
+                mode=self.mode, intrinsics=intr, key=self.key, clock=time.time if self.key else None
+            )
             self.follower = Follower(self.config, intr, self.layout)
 
     def _on_image(self, msg: Image) -> None:

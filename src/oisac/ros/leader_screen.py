@@ -44,7 +44,10 @@ class LeaderScreenNode:
             key = LinkKey.load(key_file)
         except OisacError as err:
             raise rospy.ROSInitException(str(err)) from None
-        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits, key=key)
+        # with a key, clock counters: either robot may restart without saved counters
+        self.renderer = FrameRenderer(
+            mode=self.mode, limits=self.limits, key=key, clock=time.time if key is not None else None
+        )
         self.frame_time = float(rospy.get_param("~frame_time", 0.0))
         kind = str(rospy.get_param("~velocity_type", "twist"))
         if kind not in ("twist", "odometry"):
