@@ -29,6 +29,10 @@ def main() -> int:
         f"bound per frame: 3 RS tries x 2 counters x 2^-24 = {r['bound_per_frame']:.2e}; "
         f"at 30 fps one forgery per {r['hours_to_forgery_at_30fps']:.0f} h on average"
     )
+    print(
+        f"several forged screens in view: at most 4 per image, {r['bound_per_image']:.2e} per image, "
+        f"one forgery per {r['hours_to_forgery_at_30fps_many_screens']:.1f} h"
+    )
     return 0
 
 

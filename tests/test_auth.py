@@ -179,6 +179,33 @@ def test_a_look_alike_screen_never_takes_over_with_a_key():
     assert np.abs(keyed.points - leader.points).max() < 0.5
 
 
+def test_a_keyed_receiver_puts_at_most_four_screens_per_image_to_the_mac(monkeypatch):
+    cam = CameraModel(np.random.default_rng(8), layout=FrameRenderer().layout)
+    impostor_tx = FrameRenderer()
+    img = None
+    for k, y in enumerate((-1.0, -0.5, 0.0, 0.5, 1.0)):  # five unkeyed screens side by side
+        img = cam.capture(
+            impostor_tx.render(Packet(0.1 * k, 0.0, k)), RelativePose(2.2, y, 0.0), CLEAN, background=img
+        ).image
+    assert img is not None
+    keyless = Receiver()
+    decoded: list[np.ndarray] = []
+    original = Receiver._decode
+
+    def counting(self, gray, points, *args):  # type: ignore[no-untyped-def]
+        decoded.append(points)
+        return original(self, gray, points, *args)
+
+    monkeypatch.setattr(Receiver, "_decode", counting)
+    assert keyless.receive(img).status == "ok" and len(decoded) == 1
+    decoded.clear()
+    r = Receiver(key=KEY).receive(img)
+    assert r.status == "bad_packet" and r.packet is None
+    assert len(decoded) == 4  # four distinct screens tried, then it stops
+    centres = [d.mean(axis=0) for d in decoded]
+    assert min(np.hypot(*(a - b)) for i, a in enumerate(centres) for b in centres[i + 1 :]) > 50
+
+
 def test_authenticated_follower_takes_pose_only_from_accepted_packets():
     from oisac.control.follower import Follower, FollowerConfig
     from oisac.link.receiver import RxResult
@@ -197,11 +224,12 @@ def test_authenticated_follower_takes_pose_only_from_accepted_packets():
 
 
 def test_forgery_campaign_through_the_full_decoder():
-    from oisac.experiments.security import FORGERY_BOUND, forgery_campaign
+    from oisac.experiments.security import FORGERY_BOUND, FORGERY_BOUND_PER_IMAGE, forgery_campaign
 
     r = forgery_campaign(3000, seed=9)
     assert r["accepted"] == 0 and r["frames"] == 3000
     assert pytest.approx(6 / 2**24) == FORGERY_BOUND
+    assert pytest.approx(4 * 6 / 2**24) == FORGERY_BOUND_PER_IMAGE
 
 
 class _Clock:

@@ -9,11 +9,14 @@ from oisac.errors import DecodeError
 from oisac.link.auth import TAG_BYTES, FreshnessVerifier, LinkKey
 from oisac.link.codec import decode_default
 from oisac.link.packet import VelocityLimits
+from oisac.link.receiver import MAX_KEYED_SCREENS
 
-__all__ = ["FORGERY_BOUND", "forgery_campaign"]
+__all__ = ["FORGERY_BOUND", "FORGERY_BOUND_PER_IMAGE", "forgery_campaign"]
 
-# per frame: up to 3 Reed-Solomon decodings (erasure retries) x 2 counter candidates
+# per forged screen: up to 3 Reed-Solomon decodings (erasure retries) x 2 counter candidates
 FORGERY_BOUND = 3 * 2 * 2.0 ** (-8 * TAG_BYTES)
+# per camera image, with several forged screens in view: the receiver tries at most this many
+FORGERY_BOUND_PER_IMAGE = MAX_KEYED_SCREENS * FORGERY_BOUND
 
 
 def forgery_campaign(frames: int, seed: int = 5) -> dict[str, float]:
@@ -22,8 +25,8 @@ def forgery_campaign(frames: int, seed: int = 5) -> dict[str, float]:
     The attacker has no key but knows the format, so every frame reaches the MAC check.
 
     Returns:
-        ``frames``, ``accepted``, the per-frame bound and the expected hours to a forgery at
-        30 fps.
+        ``frames``, ``accepted``, the bound per forged frame (one forged screen in view) and
+        per camera image (several), and the expected hours to a forgery at 30 fps for each.
     """
     rng = np.random.default_rng(seed)
     key = LinkKey(rng.integers(0, 256, 32, dtype=np.uint8).tobytes())
@@ -47,4 +50,6 @@ def forgery_campaign(frames: int, seed: int = 5) -> dict[str, float]:
         "accepted": float(accepted),
         "bound_per_frame": FORGERY_BOUND,
         "hours_to_forgery_at_30fps": 1 / (30 * FORGERY_BOUND) / 3600,
+        "bound_per_image": FORGERY_BOUND_PER_IMAGE,
+        "hours_to_forgery_at_30fps_many_screens": 1 / (30 * FORGERY_BOUND_PER_IMAGE) / 3600,
     }

@@ -32,6 +32,8 @@ RxStatus = Literal["ok", "no_markers", "bad_packet"]
 
 _MIN_STRIPE_SCORE = 0.9
 _MAX_QUADS = 12  # quadruples checked per search; the stripe check is cheap, look-alikes many
+# with a key, screens whose packet is put to the MAC check per image: each is a forgery chance
+MAX_KEYED_SCREENS = 4
 _SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
 
 
@@ -174,7 +176,12 @@ class Receiver:
             )
         timings = {"gray": time.perf_counter() - t0}
         first: tuple[_Found, RxResult] | None = None
+        tried: list[np.ndarray] = []  # points of the screens decoded in this image
         for found in self._screens(gray, timings):
+            # the stages can find one screen again: decoding it twice tells nothing new
+            if any(np.abs(found.points - p).max() < 0.25 * found.size for p in tried):
+                continue
+            tried.append(found.points)
             result = self._decode(gray, found.points, found.homography, timings, found.tracked)
             if first is None:
                 first = (found, result)
@@ -182,6 +189,8 @@ class Receiver:
             # looking for the screen whose packet authenticates
             if self.verifier is None or result.packet is not None:
                 first = (found, result)
+                break
+            if len(tried) >= MAX_KEYED_SCREENS:
                 break
         if first is None:
             self._last = self._rings = None
