@@ -7,7 +7,7 @@ start and at the end, and any wrong packet or unexpected exception; the slowest 
 failure are written to ``tests/corpus/`` as regression cases (PNG), replayed by
 ``tests/test_corpus.py``.
 
-Run:  python benchmarks/bench_fuzz.py [--frames 20000] [--seed 1] [--save-corpus]
+Run:  python benchmarks/bench_fuzz.py [--frames 20000] [--seed 1] [--save-corpus] [--keyed]
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import math
 import resource
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 
 import cv2
@@ -24,6 +25,7 @@ import numpy as np
 
 from bench_link import machine
 from oisac.errors import InputError
+from oisac.link.auth import LinkKey
 from oisac.link.packet import Packet
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -45,19 +47,34 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--save-corpus", action="store_true")
+    ap.add_argument(
+        "--trace-memory",
+        action="store_true",
+        help="also trace Python and numpy allocations (slower: read memory, not times, from such a run)",
+    )
+    ap.add_argument(
+        "--keyed", action="store_true", help="a receiver with a key: it tries up to 4 screens, accepts none"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     tx = FrameRenderer()
     bank = BackgroundBank(rng)
     cam = CameraModel(rng, layout=tx.layout, backgrounds=bank)
-    rx = Receiver()
-    times: list[tuple[float, int]] = []
+    rx = Receiver(key=LinkKey(bytes(range(32)))) if args.keyed else Receiver()
+    # preallocated, so that the campaign's own bookkeeping does not grow the resident memory
+    times = np.full(args.frames, np.nan)
+    kinds = np.full(args.frames, -1, dtype=np.int8)
     wrong = crashes = 0
     worst: list[tuple[float, np.ndarray]] = []
     rss: list[tuple[int, float]] = []  # (frames done, MB), ten checkpoints
+    traced: list[float] = []  # MB held by Python objects and numpy arrays, same checkpoints
+    if args.trace_memory:
+        tracemalloc.start()
     for k in range(args.frames):
         if k % max(args.frames // 10, 1) == 0 and k:
             rss.append((k, _rss_mb()))
+            if args.trace_memory:
+                traced.append(tracemalloc.get_traced_memory()[0] / 2**20)
         kind = k % 5
         sent = Packet(float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.2, 0.2)), int(rng.integers(4096)))
         if kind == 4:  # raw random arrays of any shape and dtype
@@ -98,33 +115,38 @@ def main() -> int:
             worst.append((math.inf, img))
             continue
         dt = time.perf_counter() - t0
-        times.append((dt, kind))
+        times[k], kinds[k] = dt, kind
         if r.packet is not None and (
-            abs(r.packet.v - sent.v) > 0.6 / 1023 + 1e-9 or r.packet.seq != sent.seq
+            args.keyed or abs(r.packet.v - sent.v) > 0.6 / 1023 + 1e-9 or r.packet.seq != sent.seq
         ):
             wrong += 1
             worst.append((math.inf, img))
         worst.append((dt, img))
         worst.sort(key=lambda w: -w[0])
         del worst[5:]
-    t = np.array([x for x, kind in times]) * 1e3
-    clutter = np.array([x for x, kind in times if kind in (0, 2, 3)]) * 1e3
+    t = times[~np.isnan(times)] * 1e3
+    clutter = times[np.isin(kinds, (0, 2, 3)) & ~np.isnan(times)] * 1e3
     print(f"Machine: {machine()}")
-    print(f"frames: {args.frames} (receiver timed on {t.size} camera frames, cold search each)")
+    keyed = ", keyed receiver" if args.keyed else ""
+    print(f"frames: {args.frames} (receiver timed on {t.size} camera frames, cold search each{keyed})")
     med, p99, p999 = np.median(clutter), np.percentile(clutter, 99), np.percentile(clutter, 99.9)
     ratio = p999 / med
     print(
         f"cluttered frames: median {med:.2f} ms, p99 {p99:.2f} ms, p99.9 {p999:.2f} ms ({ratio:.1f}x median)"
     )
     rss.append((args.frames, _rss_mb()))
+    if args.trace_memory:
+        traced.append(tracemalloc.get_traced_memory()[0] / 2**20)
     print("resident memory (frames: MB): " + ", ".join(f"{n}: {mb:.0f}" for n, mb in rss))
     half = [mb for n, mb in rss if n >= args.frames // 2]
     print(f"growth over the second half: {half[-1] - half[0]:+.1f} MB")
+    if traced:
+        print("traced Python/numpy memory (MB): " + ", ".join(f"{mb:.1f}" for mb in traced))
     print(f"wrong packets accepted: {wrong}; unexpected exceptions: {crashes}")
     if args.save_corpus:
         CORPUS.mkdir(exist_ok=True)
         for i, (_, img) in enumerate(worst):
-            cv2.imwrite(str(CORPUS / f"fuzz_{args.seed}_{i}.png"), img)
+            cv2.imwrite(str(CORPUS / f"fuzz_{'keyed_' if args.keyed else ''}{args.seed}_{i}.png"), img)
         print(f"wrote {len(worst)} frames to {CORPUS}")
     return 0
 
