@@ -34,6 +34,7 @@ _MIN_STRIPE_SCORE = 0.9
 _MAX_QUADS = 12  # quadruples checked per search; the stripe check is cheap, look-alikes many
 # with a key, screens whose packet is put to the MAC check per image: each is a forgery chance
 MAX_KEYED_SCREENS = 4
+_SETTLED = 0.1  # ring fits are settled when no corner moves by more than this, in modules
 _SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
 
 
@@ -284,7 +285,7 @@ class Receiver:
             new, ok = refine_rings(gray, rings, modules, (-0.6, 0.6))
             moved = float(np.abs(new - rings).max())
             rings = new
-            if moved < 0.02 * module and ok.all():
+            if moved < _SETTLED * module and ok.all():
                 return rings
         return None
 

@@ -16,6 +16,8 @@ __all__ = ["diagonal_centres", "refine_rings", "sample"]
 _T = np.linspace(0.2, 0.8, 7)  # profile positions along a side
 _N_S = 15  # samples across a side
 _MIN_CONTRAST = 20.0  # grey levels between the ring and its dark surroundings
+_PREV = [3, 0, 1, 2]  # side k runs from corner k-1 to corner k
+_NEXT = [1, 2, 3, 0]
 
 
 def sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -68,38 +70,48 @@ def refine_rings(
         marker had enough contrast on all four sides (``rings`` is unusable where not).
     """
     n = quads.shape[0]
-    p = np.roll(quads, 1, axis=1)  # side k runs from corner k-1 to corner k
+    p = quads[:, _PREV]
     d = quads - p
-    length = np.linalg.norm(d, axis=2)  # (N, 4)
+    length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # (N, 4)
     safe = np.where(length > 0, length, 1.0)
-    normal = np.stack([d[..., 1], -d[..., 0]], axis=2) / safe[..., None]
-    outward = np.einsum("nkj,nkj->nk", normal, p + 0.5 * d - quads.mean(axis=1, keepdims=True))
-    normal[outward < 0] *= -1
-    module = np.roll(length, 1, axis=1) / modules  # the ring across side k, in pixels
-    offs = np.linspace(*s_range, _N_S)[None, None, :] * module[..., None]  # (N, 4, S)
-    base = p[:, :, None, :] + _T[None, None, :, None] * d[:, :, None, :]  # (N, 4, T, 2)
+    normal = np.empty_like(d)
+    normal[..., 0] = d[..., 1] / safe
+    normal[..., 1] = -d[..., 0] / safe
+    rel = p + 0.5 * d - quads.mean(axis=1, keepdims=True)
+    sign = np.where((normal * rel).sum(axis=2) < 0, -1.0, 1.0)
+    normal *= sign[..., None]
+    module = length[:, _PREV] / modules  # the ring across side k, in pixels
+    offs = np.linspace(s_range[0], s_range[1], _N_S) * module[..., None]  # (N, 4, S)
+    base = p[:, :, None, :] + _T[:, None] * d[:, :, None, :]  # (N, 4, T, 2)
     pts = base[:, :, :, None, :] + offs[:, :, None, :, None] * normal[:, :, None, None, :]
     vals = sample(gray, pts.reshape(-1, 2)).reshape(n, 4, _T.size, _N_S)
-    low = vals.min(axis=3, keepdims=True)
-    high = vals.max(axis=3, keepdims=True)
-    weight = np.clip(vals - 0.5 * (low + high), 0.0, None)  # the bump above half height
+    low = vals.min(axis=3)
+    high = vals.max(axis=3)
+    weight = vals - (0.5 * (low + high))[..., None]
+    np.maximum(weight, 0.0, out=weight)  # the bump above half height
     total = weight.sum(axis=3)
-    valid = (total > 0) & ((high - low)[..., 0] >= _MIN_CONTRAST)
-    peak = (weight * offs[:, :, None, :]).sum(axis=3) / np.where(total > 0, total, 1.0)
+    valid = (total > 0) & (high - low >= _MIN_CONTRAST)
+    peak = np.einsum("nkts,nks->nkt", weight, offs) / np.where(total > 0, total, 1.0)
     on_ring = base + peak[..., None] * normal[:, :, None, :]  # (N, 4, T, 2)
     # total-least-squares line per side over the valid profiles
     wt = valid.astype(np.float64)
     count = wt.sum(axis=2)
-    mean = (on_ring * wt[..., None]).sum(axis=2) / np.maximum(count, 1.0)[..., None]
+    mean = np.einsum("nkt,nktj->nkj", wt, on_ring) / np.maximum(count, 1.0)[..., None]
     q = on_ring - mean[:, :, None, :]
-    sxx = (wt * q[..., 0] ** 2).sum(axis=2)
-    syy = (wt * q[..., 1] ** 2).sum(axis=2)
-    sxy = (wt * q[..., 0] * q[..., 1]).sum(axis=2)
+    qx, qy = q[..., 0], q[..., 1]
+    sxx = np.einsum("nkt,nkt->nk", wt * qx, qx)
+    syy = np.einsum("nkt,nkt->nk", wt * qy, qy)
+    sxy = np.einsum("nkt,nkt->nk", wt * qx, qy)
     theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)
     nx, ny = -np.sin(theta), np.cos(theta)
-    lines = np.stack([nx, ny, -(nx * mean[..., 0] + ny * mean[..., 1])], axis=2)
-    corners = _cross(lines, np.roll(lines, -1, axis=1))  # corner k: side k meets side k+1
-    w = corners[..., 2]
-    ok = (count >= 3).all(axis=1) & (np.abs(w) > 1e-9).all(axis=1) & (length > 2).all(axis=1)
-    rings = corners[..., :2] / np.where(np.abs(w) > 1e-9, w, 1.0)[..., None]
+    c = -(nx * mean[..., 0] + ny * mean[..., 1])
+    # corner k: side k meets side k+1 (cross product of the two lines)
+    nx2, ny2, c2 = nx[:, _NEXT], ny[:, _NEXT], c[:, _NEXT]
+    cx = ny * c2 - c * ny2
+    cy = c * nx2 - nx * c2
+    w = nx * ny2 - ny * nx2
+    good_w = np.abs(w) > 1e-9
+    ok = (count >= 3).all(axis=1) & good_w.all(axis=1) & (length > 2).all(axis=1)
+    ws = np.where(good_w, w, 1.0)
+    rings = np.stack([cx / ws, cy / ws], axis=2)
     return rings, ok
