@@ -241,10 +241,14 @@ def test_keyed_link_over_ros_survives_a_follower_restart(ros_env, tmp_path):
     follower.wait(timeout=10)
     time.sleep(1.0)
     mark = len(diags["follower"])
-    start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]", key_file=str(key))
+    # ROS time (no use_sim_time here, so it runs with the wall clock) through ~key_clock
+    start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]", key_file=str(key), key_clock="ros")
+    bad = start("oisac.ros.follower_node", "bad", key_file=str(key), key_clock="sundial")
     time.sleep(8.0)
     assert max(packet_rates("follower", mark)) > 0.5  # no saved counter needed
     assert diags["eve"] and max(packet_rates("eve", 0), default=0.0) == 0.0  # another key: nothing
+    assert bad.wait(timeout=20) != 0
+    assert bad.stderr is not None and b"~key_clock must be one of" in bad.stderr.read()
 
 
 def test_launch_files_resolve_with_the_shipped_package(ros_env):

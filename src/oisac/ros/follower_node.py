@@ -13,7 +13,8 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 (``oisac``|``ekf``), ``~mode`` (``default``|``paper``), ``~s_bar`` ([x, y, gamma]), ``~period``
 (0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
 ``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
-pose only from frames whose packet was accepted).
+pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``, see
+:mod:`oisac.ros.keys`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from __future__ import annotations
 import json
 import statistics
 import threading
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -32,11 +32,11 @@ from std_msgs.msg import String
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.errors import OisacError
-from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
 from oisac.link.receiver import Receiver
 from oisac.ros.convert import camera_info_to_intrinsics, image_to_array
+from oisac.ros.keys import link_key_and_clock
 
 __all__ = ["FollowerNode", "main"]
 
@@ -59,11 +59,7 @@ class FollowerNode:
             estimator=str(rospy.get_param("~estimator", "planar")),
             predict=self.mode is Mode.DEFAULT,
         )
-        key_file = str(rospy.get_param("~key_file", ""))
-        try:
-            self.key = LinkKey.load(key_file)
-        except OisacError as err:
-            raise rospy.ROSInitException(str(err)) from None
+        self.key, self.key_clock = link_key_and_clock()
         if self.key is not None:
             self.config = replace(self.config, authenticated=True)
         self._lock = threading.Lock()
@@ -102,9 +98,7 @@ class FollowerNode:
             except OisacError as err:
                 rospy.logerr_throttle(5, f"bad camera_info: {err}")
                 return
-            self.receiver = Receiver(
-                mode=self.mode, intrinsics=intr, key=self.key, clock=time.time if self.key else None
-            )
+            self.receiver = Receiver(mode=self.mode, intrinsics=intr, key=self.key, clock=self.key_clock)
             self.follower = Follower(self.config, intr, self.layout)
 
     def _on_image(self, msg: Image) -> None:

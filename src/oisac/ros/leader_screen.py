@@ -10,7 +10,8 @@ Parameters (SPEC defaults): ``~velocity_topic`` (``cmd_vel``), ``~velocity_type`
 (``twist``|``odometry``), ``~queue_size`` (1), ``~mode`` (``default``|``paper``),
 ``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand for the paper's T_tx),
 ``~show`` (false: open a full-screen window), ``~publish_image`` (true), ``~key_file``
-(shared key; default ``$OISAC_KEY``; none: unauthenticated).
+(shared key; default ``$OISAC_KEY``; none: unauthenticated), ``~key_clock`` (``wall``|``ros``,
+see :mod:`oisac.ros.keys`).
 """
 
 from __future__ import annotations
@@ -24,11 +25,10 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image
 
-from oisac.errors import OisacError
-from oisac.link.auth import LinkKey
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
 from oisac.ros.convert import array_to_image
+from oisac.ros.keys import link_key_and_clock
 
 __all__ = ["LeaderScreenNode", "main"]
 
@@ -39,15 +39,9 @@ class LeaderScreenNode:
     def __init__(self) -> None:
         self.mode = Mode.parse(str(rospy.get_param("~mode", "default")))
         self.limits = VelocityLimits()
-        key_file = str(rospy.get_param("~key_file", ""))
-        try:
-            key = LinkKey.load(key_file)
-        except OisacError as err:
-            raise rospy.ROSInitException(str(err)) from None
         # with a key, clock counters: either robot may restart without saved counters
-        self.renderer = FrameRenderer(
-            mode=self.mode, limits=self.limits, key=key, clock=time.time if key is not None else None
-        )
+        key, clock = link_key_and_clock()
+        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits, key=key, clock=clock)
         self.frame_time = float(rospy.get_param("~frame_time", 0.0))
         kind = str(rospy.get_param("~velocity_type", "twist"))
         if kind not in ("twist", "odometry"):

@@ -6,6 +6,8 @@
   <arg name="camera_info_topic" default="camera/rgb/camera_info"/>
   <arg name="cmd_topic" default="mobile_base/commands/velocity"/>
   <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
+  <arg name="key_file" default=""/>            <!-- shared link key; empty: $OISAC_KEY or none -->
+  <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
   <node pkg="oisac" type="follower_node" name="follower" output="screen">
     <param name="follower" value="$(arg follower)"/>
     <param name="mode" value="$(arg mode)"/>
@@ -13,5 +15,7 @@
     <param name="camera_info_topic" value="$(arg camera_info_topic)"/>
     <param name="cmd_topic" value="$(arg cmd_topic)"/>
     <rosparam param="s_bar" subst_value="true">$(arg s_bar)</rosparam>
+    <param name="key_file" value="$(arg key_file)"/>
+    <param name="key_clock" value="$(arg key_clock)"/>
   </node>
 </launch>
