@@ -127,6 +127,7 @@ class Receiver:
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
+        self._tried: list[np.ndarray] = []  # screens decoded in the current image
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -177,11 +178,8 @@ class Receiver:
             )
         timings = {"gray": time.perf_counter() - t0}
         first: tuple[_Found, RxResult] | None = None
-        tried: list[np.ndarray] = []  # points of the screens decoded in this image
+        tried = self._tried = []  # points of the screens decoded in this image
         for found in self._screens(gray, timings):
-            # the stages can find one screen again: decoding it twice tells nothing new
-            if any(np.abs(found.points - p).max() < 0.25 * found.size for p in tried):
-                continue
             tried.append(found.points)
             result = self._decode(gray, found.points, found.homography, timings, found.tracked)
             if first is None:
@@ -258,6 +256,10 @@ class Receiver:
             quads = find_screen(gray, cands, self.layout, self._last)
         for quad in quads[:_MAX_QUADS]:
             coarse = np.array([c.centre for c in quad])
+            # the stages can find one screen again: checking it twice tells nothing new
+            size = float(np.mean([c.size for c in quad]))
+            if any(np.abs(coarse - p).max() < 0.25 * size for p in self._tried):
+                continue
             if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
                 continue
             points, rings = coarse, None
@@ -266,7 +268,6 @@ class Receiver:
                 rings = self._refine(gray, outer, (-1.25, 0.5))
                 if rings is not None:
                     points = diagonal_centres(rings)
-            size = float(np.mean([c.size for c in quad]))
             yield _Found(points, self._homography(points), rings, size, tracked=tracking)
 
     def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
