@@ -98,3 +98,17 @@ def test_screen_beside_noise_bursts_is_decoded():
     assert r.packet is not None and r.packet.seq == 77
     assert abs(r.packet.v - sent.v) < 0.6 / 1023 + 1e-9
     assert r.points is not None and np.abs(r.points - shot.points).max() < 0.5
+
+
+def test_sample_reads_long_point_lists_beyond_remaps_map_limit():
+    from oisac.link.refine import sample
+
+    gray = np.tile(np.arange(200, dtype=np.uint8), (100, 1))  # grey level = column
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(0, 199, 40_000), rng.uniform(0, 99, 40_000)])
+    pts[-1] = (-50.0, 10.0)  # outside reads 0
+    got = sample(gray, pts)
+    assert got.shape == (40_000,)
+    assert np.abs(got[:-1] - pts[:-1, 0]).max() <= 0.51
+    assert got[-1] == 0
+    assert sample(gray, np.zeros((0, 2))).shape == (0,)

@@ -10,7 +10,6 @@ the homography. Sub-pixel centres come from :mod:`oisac.link.refine`.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -177,9 +176,18 @@ def _pair_kinds(
     dist = np.hypot(*(centres[jj] - centres[ii]).T)
     mean_size = 0.5 * (sizes[ii] + sizes[jj])
     near = (ratio > 0.4) & (ratio < 2.5) & (1.5 * mean_size < dist) & (dist < 10 * mean_size)
-    for i, j, d in zip(ii[near].tolist(), jj[near].tolist(), dist[near].tolist(), strict=True):
-        t = np.linspace(0.0, 1.0, int(2 * d) + 1)[:, None]
-        runs = _count_white_runs(sample(gray, centres[i] + t * (centres[j] - centres[i])))
+    ii, jj, dist = ii[near], jj[near], dist[near]
+    if ii.size == 0:
+        return kinds
+    # every profile (two samples a pixel) in one sampling call
+    counts = (2 * dist).astype(np.intp) + 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pair = np.repeat(np.arange(ii.size), counts)
+    t = (np.arange(int(counts.sum())) - starts[pair]) / np.maximum(counts[pair] - 1, 1)
+    pts = centres[ii[pair]] + t[:, None] * (centres[jj[pair]] - centres[ii[pair]])
+    values = sample(gray, pts)
+    for n, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
+        runs = _count_white_runs(values[starts[n] : starts[n] + counts[n]])
         if runs in expected:
             kinds[(i, j)] = expected[runs]
     return kinds
@@ -250,11 +258,22 @@ def find_screen(
     kinds = _pair_kinds(gray, cands, layout)
     longs = [p for p, k in kinds.items() if k == layout.stripes_long]
     shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
+    # a screen is a 4-cycle of long, short, long, short edges: walk those, not all long pairs
+    long_to: dict[int, set[int]] = {}
+    short_to: dict[int, set[int]] = {}
+    for table, pairs in ((long_to, longs), (short_to, shorts)):
+        for i, j in pairs:
+            table.setdefault(i, set()).add(j)
+            table.setdefault(j, set()).add(i)
+    matchings: set[frozenset[frozenset[int]]] = set()
+    for i, j in longs:
+        for k in short_to.get(i, ()):
+            for m in long_to.get(k, set()) & short_to.get(j, set()):
+                if len({i, j, k, m}) == 4:
+                    matchings.add(frozenset((frozenset((i, j)), frozenset((k, m)))))
     quads: list[tuple[MarkerCandidate, ...]] = []
-    for (i, j), (k, m) in itertools.combinations(longs, 2):
-        idx = [i, j, k, m]
-        if len(set(idx)) < 4:
-            continue
+    for matching in sorted(matchings, key=lambda mt: sorted(sorted(p) for p in mt)):
+        idx = [n for p in sorted(sorted(p) for p in matching) for n in p]
         order = _order_quad(np.array([cands[n].centre for n in idx]))
         if order is None:
             continue

@@ -16,16 +16,29 @@ __all__ = ["diagonal_centres", "refine_rings", "sample"]
 _T = np.linspace(0.2, 0.8, 7)  # profile positions along a side
 _N_S = 15  # samples across a side
 _MIN_CONTRAST = 20.0  # grey levels between the ring and its dark surroundings
+_MAP_COLS = 8192
 _PREV = [3, 0, 1, 2]  # side k runs from corner k-1 to corner k
 _NEXT = [1, 2, 3, 0]
 
 
 def sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Bilinear grey values at (N, 2) float pixel positions (outside the image reads 0)."""
-    mx = np.ascontiguousarray(pts[:, 0], dtype=np.float32).reshape(1, -1)
-    my = np.ascontiguousarray(pts[:, 1], dtype=np.float32).reshape(1, -1)
-    out = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return out.ravel().astype(np.float64)
+    n = pts.shape[0]
+    # cv2.remap maps are limited to 32767 columns: fold long point lists into rows
+    cols = n if n <= _MAP_COLS else _MAP_COLS
+    rows = -(-n // cols) if n else 1
+    mx = np.zeros(rows * max(cols, 1), dtype=np.float32)
+    my = np.zeros_like(mx)
+    mx[:n], my[:n] = pts[:, 0], pts[:, 1]
+    out = cv2.remap(
+        gray,
+        mx.reshape(rows, -1),
+        my.reshape(rows, -1),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return out.ravel()[:n].astype(np.float64)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
