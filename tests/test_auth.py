@@ -327,3 +327,14 @@ def test_clock_counter_frames_through_the_camera_to_a_restarted_receiver():
         assert r.status == "ok" and r.packet is not None
         assert abs(r.packet.v - 0.1 * k) <= 0.6 / 1023 + 1e-9
         assert r.packet.seq == tx.counter - 1 - (tx.counter - 1) // 4096 * 4096
+
+
+def test_receiver_allows_a_configured_clock_lead():
+    leader_clock, follower_clock = _Clock(1_765_000_000.0), _Clock(1_765_000_000.0)
+    leader_clock.t += 1.0  # the leader's clock runs a second ahead
+    tx = FrameRenderer(key=KEY, clock=leader_clock)
+    cam = CameraModel(np.random.default_rng(3), layout=tx.layout)
+    img = cam.capture(tx.render(Packet(0.2, 0.0)), RelativePose.from_screen_distance(1.0, 0.0), CLEAN).image
+    assert Receiver(key=KEY, clock=follower_clock).receive(img).status == "bad_packet"
+    r = Receiver(key=KEY, clock=follower_clock, max_lead=1.5).receive(img)
+    assert r.status == "ok" and r.packet is not None and abs(r.packet.v - 0.2) <= 0.6 / 1023 + 1e-9

@@ -244,11 +244,14 @@ def test_keyed_link_over_ros_survives_a_follower_restart(ros_env, tmp_path):
     # ROS time (no use_sim_time here, so it runs with the wall clock) through ~key_clock
     start("oisac.ros.follower_node", "follower", s_bar="[0.75,0.0,0.0]", key_file=str(key), key_clock="ros")
     bad = start("oisac.ros.follower_node", "bad", key_file=str(key), key_clock="sundial")
+    bad_lead = start("oisac.ros.follower_node", "bad_lead", key_file=str(key), key_max_lead=9.0)
     time.sleep(8.0)
     assert max(packet_rates("follower", mark)) > 0.5  # no saved counter needed
     assert diags["eve"] and max(packet_rates("eve", 0), default=0.0) == 0.0  # another key: nothing
     assert bad.wait(timeout=20) != 0
     assert bad.stderr is not None and b"~key_clock must be one of" in bad.stderr.read()
+    assert bad_lead.wait(timeout=20) != 0
+    assert bad_lead.stderr is not None and b"~key_max_lead must be in [0, 4] s" in bad_lead.stderr.read()
 
 
 def test_launch_files_resolve_with_the_shipped_package(ros_env):

@@ -103,6 +103,7 @@ class Receiver:
         clock: With a key, for a leader sending clock counters: this robot's clock, seconds
             (e.g. ``time.time``), synchronised with the leader's (see
             :class:`~oisac.link.auth.FreshnessVerifier`).
+        max_lead: With ``clock``: how far the leader's clock may be ahead of this one, s.
     """
 
     def __init__(
@@ -113,11 +114,12 @@ class Receiver:
         intrinsics: CameraIntrinsics | None = None,
         key: LinkKey | None = None,
         clock: Callable[[], float] | None = None,
+        max_lead: float = 0.5,
     ) -> None:
         self.mode = Mode.parse(mode)
         if key is not None and self.mode is not Mode.DEFAULT:
             raise InputError("authenticated packets need the default mode")
-        self.verifier = None if key is None else FreshnessVerifier(key, clock=clock)
+        self.verifier = None if key is None else FreshnessVerifier(key, clock=clock, max_lead=max_lead)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics

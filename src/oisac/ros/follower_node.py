@@ -14,7 +14,7 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 (0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
 ``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
 pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``, see
-:mod:`oisac.ros.keys`).
+:mod:`oisac.ros.keys`), ``~key_max_lead`` (0.5 s: how far the leader's clock may run ahead).
 """
 
 from __future__ import annotations
@@ -60,6 +60,9 @@ class FollowerNode:
             predict=self.mode is Mode.DEFAULT,
         )
         self.key, self.key_clock = link_key_and_clock()
+        self.key_max_lead = float(rospy.get_param("~key_max_lead", 0.5))
+        if not 0.0 <= self.key_max_lead <= 4.0:
+            raise rospy.ROSInitException(f"~key_max_lead must be in [0, 4] s, got {self.key_max_lead}")
         if self.key is not None:
             self.config = replace(self.config, authenticated=True)
         self._lock = threading.Lock()
@@ -98,7 +101,13 @@ class FollowerNode:
             except OisacError as err:
                 rospy.logerr_throttle(5, f"bad camera_info: {err}")
                 return
-            self.receiver = Receiver(mode=self.mode, intrinsics=intr, key=self.key, clock=self.key_clock)
+            self.receiver = Receiver(
+                mode=self.mode,
+                intrinsics=intr,
+                key=self.key,
+                clock=self.key_clock,
+                max_lead=self.key_max_lead,
+            )
             self.follower = Follower(self.config, intr, self.layout)
 
     def _on_image(self, msg: Image) -> None:
