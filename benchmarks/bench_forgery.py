@@ -14,6 +14,7 @@ import time
 
 from bench_link import machine
 from oisac.experiments.security import forgery_campaign
+from oisac.link.receiver import MAX_KEYED_SCREENS
 
 
 def main() -> int:
@@ -30,7 +31,8 @@ def main() -> int:
         f"at 30 fps one forgery per {r['hours_to_forgery_at_30fps']:.0f} h on average"
     )
     print(
-        f"several forged screens in view: at most 4 per image, {r['bound_per_image']:.2e} per image, "
+        f"several forged screens in view: at most {MAX_KEYED_SCREENS} per image, "
+        f"{r['bound_per_image']:.2e} per image, "
         f"one forgery per {r['hours_to_forgery_at_30fps_many_screens']:.1f} h"
     )
     return 0

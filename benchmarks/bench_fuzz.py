@@ -27,7 +27,7 @@ from bench_link import machine
 from oisac.errors import InputError
 from oisac.link.auth import LinkKey
 from oisac.link.packet import Packet
-from oisac.link.receiver import Receiver
+from oisac.link.receiver import MAX_KEYED_SCREENS, Receiver
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.backgrounds import BackgroundBank
@@ -53,7 +53,9 @@ def main() -> int:
         help="also trace Python and numpy allocations (slower: read memory, not times, from such a run)",
     )
     ap.add_argument(
-        "--keyed", action="store_true", help="a receiver with a key: it tries up to 4 screens, accepts none"
+        "--keyed",
+        action="store_true",
+        help=f"a receiver with a key: it tries up to {MAX_KEYED_SCREENS} screens, accepts none",
     )
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)

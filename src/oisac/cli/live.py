@@ -66,7 +66,7 @@ def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: Link
     """
     from oisac.ros.window import FullScreenWindow
 
-    renderer = FrameRenderer(mode=mode, key=key, clock=time.time if key is not None else None)
+    renderer = FrameRenderer(mode=mode, key=key, clock=time.time)
     limits = VelocityLimits()
     window = FullScreenWindow("oisac tx")
     if windowed:
@@ -118,7 +118,7 @@ def rx(
     if not cap.isOpened():
         raise OisacError(f"cannot open camera or video {source!r}")
     intr = load_camera_info(camera) if camera is not None else None
-    receiver = Receiver(mode=mode, intrinsics=intr, key=key, clock=time.time if key is not None else None)
+    receiver = Receiver(mode=mode, intrinsics=intr, key=key, clock=time.time)
     cam = intr or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
     k = 0

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from oisac.errors import ConfigError, DecodeError, InputError
 
-__all__ = ["KEY_ENV", "TAG_BYTES", "FreshnessVerifier", "LinkKey"]
+__all__ = ["KEY_ENV", "TAG_BYTES", "FreshnessVerifier", "LinkKey", "check_max_lead"]
 
 KEY_ENV = "OISAC_KEY"
 TAG_BYTES = 3
@@ -99,6 +99,17 @@ class LinkKey:
         return hmac.new(self.secret, msg, hashlib.sha256).digest()[:TAG_BYTES]
 
 
+def check_max_lead(max_lead: object) -> float:
+    """``max_lead`` as seconds, if it is a number in [0, 4].
+
+    Raises:
+        InputError: Anything else (one 4.096 s counter wrap must stay unambiguous).
+    """
+    if not (isinstance(max_lead, int | float) and 0.0 <= max_lead <= 4.0):
+        raise InputError(f"max_lead must be in [0, 4] s, got {max_lead!r}")
+    return float(max_lead)
+
+
 class FreshnessVerifier:
     """The receiver's side: verifies tags and keeps the last accepted counter.
 
@@ -124,12 +135,10 @@ class FreshnessVerifier:
         clock: Callable[[], float] | None = None,
         max_lead: float = 0.5,
     ) -> None:
-        if not (isinstance(max_lead, int | float) and 0.0 <= max_lead <= 4.0):
-            raise InputError(f"max_lead must be in [0, 4] s, got {max_lead!r}")
         self.key = key
         self.last = last
         self.clock = clock
-        self.max_lead = float(max_lead)
+        self.max_lead = check_max_lead(max_lead)
 
     def candidates(self, seq: int) -> list[int]:
         """Full counters whose low 12 bits are ``seq``, most plausible first."""

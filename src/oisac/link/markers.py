@@ -265,15 +265,17 @@ def find_screen(
         for i, j in pairs:
             table.setdefault(i, set()).add(j)
             table.setdefault(j, set()).add(i)
-    matchings: set[frozenset[frozenset[int]]] = set()
+    # each pair of opposite long edges once, as sorted (low, high) index pairs
+    matchings: set[tuple[tuple[int, int], tuple[int, int]]] = set()
     for i, j in longs:
         for k in short_to.get(i, ()):
             for m in long_to.get(k, set()) & short_to.get(j, set()):
                 if len({i, j, k, m}) == 4:
-                    matchings.add(frozenset((frozenset((i, j)), frozenset((k, m)))))
+                    first, second = sorted(((i, j), (min(k, m), max(k, m))))
+                    matchings.add((first, second))
     quads: list[tuple[MarkerCandidate, ...]] = []
-    for matching in sorted(matchings, key=lambda mt: sorted(sorted(p) for p in mt)):
-        idx = [n for p in sorted(sorted(p) for p in matching) for n in p]
+    for first, second in sorted(matchings):
+        idx = [*first, *second]
         order = _order_quad(np.array([cands[n].centre for n in idx]))
         if order is None:
             continue

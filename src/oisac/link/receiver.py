@@ -129,7 +129,6 @@ class Receiver:
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
-        self._tried: list[np.ndarray] = []  # screens decoded in the current image
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -180,8 +179,8 @@ class Receiver:
             )
         timings = {"gray": time.perf_counter() - t0}
         first: tuple[_Found, RxResult] | None = None
-        tried = self._tried = []  # points of the screens decoded in this image
-        for found in self._screens(gray, timings):
+        tried: list[np.ndarray] = []  # points of the screens decoded in this image
+        for found in self._screens(gray, timings, tried):
             tried.append(found.points)
             result = self._decode(gray, found.points, found.homography, timings, found.tracked)
             if first is None:
@@ -202,14 +201,16 @@ class Receiver:
         timings["total"] = time.perf_counter() - t0
         return result
 
-    def _screens(self, gray: np.ndarray, timings: dict[str, float]) -> Iterator[_Found]:
+    def _screens(
+        self, gray: np.ndarray, timings: dict[str, float], tried: list[np.ndarray]
+    ) -> Iterator[_Found]:
         """Screens in the image, most likely first: last frame's, then near it, then anywhere."""
         followed = self._follow(gray, timings)
         if followed is not None:
             yield followed
         if self._last is not None:
-            yield from self._search(gray, self._window(self._last, gray.shape), timings)
-        yield from self._search(gray, None, timings)
+            yield from self._search(gray, self._window(self._last, gray.shape), timings, tried)
+        yield from self._search(gray, None, timings, tried)
 
     def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
         lo = last.min(axis=0)
@@ -222,7 +223,11 @@ class Receiver:
         return x0, y0, x1, y1
 
     def _search(
-        self, gray: np.ndarray, window: tuple[int, int, int, int] | None, timings: dict[str, float]
+        self,
+        gray: np.ndarray,
+        window: tuple[int, int, int, int] | None,
+        timings: dict[str, float],
+        tried: list[np.ndarray],
     ) -> Iterator[_Found]:
         """Screens in the tracking window, or in the whole image if None."""
         if window is None:
@@ -241,14 +246,19 @@ class Receiver:
             cands = find_candidates(roi, block, (x0, y0))
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             t = time.perf_counter()
-            for found in self._match(gray, cands, tracking=window is not None):
+            for found in self._match(gray, cands, window is not None, tried):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
 
-    def _match(self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool) -> Iterator[_Found]:
-        """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first."""
+    def _match(
+        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, tried: list[np.ndarray]
+    ) -> Iterator[_Found]:
+        """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
+
+        Screens at the points in ``tried`` (already decoded in this image) are skipped.
+        """
         if len(cands) < 4:
             return
         if tracking and self._last is not None:
@@ -260,7 +270,7 @@ class Receiver:
             coarse = np.array([c.centre for c in quad])
             # the stages can find one screen again: checking it twice tells nothing new
             size = float(np.mean([c.size for c in quad]))
-            if any(np.abs(coarse - p).max() < 0.25 * size for p in self._tried):
+            if any(np.abs(coarse - p).max() < 0.25 * size for p in tried):
                 continue
             if stripe_score(gray, self._homography(coarse), self.layout, self._warp()) < _MIN_STRIPE_SCORE:
                 continue

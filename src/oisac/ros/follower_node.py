@@ -13,8 +13,8 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 (``oisac``|``ekf``), ``~mode`` (``default``|``paper``), ``~s_bar`` ([x, y, gamma]), ``~period``
 (0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
 ``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
-pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``, see
-:mod:`oisac.ros.keys`), ``~key_max_lead`` (0.5 s: how far the leader's clock may run ahead).
+pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``) and
+``~key_max_lead`` (0.5 s), see :mod:`oisac.ros.keys`.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
 from oisac.link.receiver import Receiver
 from oisac.ros.convert import camera_info_to_intrinsics, image_to_array
-from oisac.ros.keys import link_key_and_clock
+from oisac.ros.keys import key_max_lead, link_key_and_clock
 
 __all__ = ["FollowerNode", "main"]
 
@@ -60,9 +60,7 @@ class FollowerNode:
             predict=self.mode is Mode.DEFAULT,
         )
         self.key, self.key_clock = link_key_and_clock()
-        self.key_max_lead = float(rospy.get_param("~key_max_lead", 0.5))
-        if not 0.0 <= self.key_max_lead <= 4.0:
-            raise rospy.ROSInitException(f"~key_max_lead must be in [0, 4] s, got {self.key_max_lead}")
+        self.key_max_lead = key_max_lead()
         if self.key is not None:
             self.config = replace(self.config, authenticated=True)
         self._lock = threading.Lock()
