@@ -1,13 +1,23 @@
 """Follower node: camera images in, base velocity out (oisac or EKF follower).
 
 Subscribes sensor_msgs/Image and CameraInfo from a camera driver (defaults fit an
-openni/Kinect ``camera/rgb/...``), decodes every frame with the receiver, and every
+openni/Kinect ``camera/rgb/...``), decodes the newest frame with the receiver, and every
 ``~period`` runs pose estimation, gate, control law and smoother
 (:class:`oisac.control.follower.Follower`), publishing geometry_msgs/Twist on ``~cmd_topic``
 (Turtlebot2: ``mobile_base/commands/velocity``), the relative pose (``~pose``,
 geometry_msgs/Pose2D), the leader velocity it used (``~leader_velocity``, TwistStamped) and
-once a second a JSON diagnostics line (``~diagnostics``, std_msgs/String: detection rate,
-packet rate, receiver timings).
+once a second a JSON diagnostics line (``~diagnostics``, std_msgs/String, see
+:meth:`FollowerNode.diagnostics`).
+
+Threads: the control never waits for vision. The image callback only puts the image in a
+slot of one (:class:`oisac.ros.decode_worker.LatestWorker`; an image not yet decoded when a
+newer one arrives is dropped and counted). A decode thread decodes it without holding the
+follower's lock, then takes the lock just to hand the result over. The control timer takes
+the same lock only for the control step, so it publishes every period however long a decode
+takes. The Follower's hold time is the watchdog: a decoded frame is handed over as received
+when its decode finished, on the node's clock, and a frame whose decode finished more than
+``~hold_time`` after the image arrived is not used at all (counted as ``late``), so that
+without fresh frames the follower brakes to a stop within its smoother's limits.
 
 Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~follower``
 (``oisac``|``paper``|``ekf``; ``paper`` is the paper's follower on the paper's link),
@@ -23,8 +33,9 @@ from __future__ import annotations
 import json
 import statistics
 import threading
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import rospy
@@ -34,19 +45,53 @@ from std_msgs.msg import String
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.errors import OisacError
+from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
-from oisac.link.receiver import Receiver
+from oisac.link.receiver import Receiver, RxResult
 from oisac.ros.convert import camera_info_to_intrinsics, image_to_array
+from oisac.ros.decode_worker import LatestWorker
 from oisac.ros.keys import key_max_lead, link_key_and_clock
+from oisac.sensing.camera import CameraIntrinsics
 
-__all__ = ["FollowerNode", "main"]
+__all__ = ["FollowerNode", "FrameDecoder", "ReceiverFactory", "main"]
+
+
+class FrameDecoder(Protocol):
+    """What the node needs of a receiver (:class:`~oisac.link.receiver.Receiver`)."""
+
+    def receive(self, image: object) -> RxResult:
+        """Decode one camera image."""
+        ...
+
+
+class ReceiverFactory(Protocol):
+    """Makes the node's receiver once the camera's intrinsics are known (``Receiver`` is one)."""
+
+    def __call__(
+        self,
+        *,
+        mode: Mode,
+        intrinsics: CameraIntrinsics,
+        key: LinkKey | None,
+        clock: Callable[[], float] | None,
+        max_lead: float,
+    ) -> FrameDecoder:
+        """A receiver for this camera and the node's link settings."""
+        ...
 
 
 class FollowerNode:
-    """The follower node's state and callbacks (construct after ``rospy.init_node``)."""
+    """The follower node's state and callbacks (construct after ``rospy.init_node``).
 
-    def __init__(self) -> None:
+    Args:
+        receiver_factory: Makes the receiver from the camera's intrinsics and the node's link
+            settings, called with keywords ``mode``, ``intrinsics``, ``key``, ``clock`` and
+            ``max_lead`` on the first camera_info. Defaults to
+            :class:`~oisac.link.receiver.Receiver`.
+    """
+
+    def __init__(self, receiver_factory: ReceiverFactory = Receiver) -> None:
         kind = str(rospy.get_param("~follower", "oisac"))
         # the paper's follower is the paper's link too; the others read the link ~mode says
         self.mode = Mode.PAPER if kind == "paper" else Mode.parse(str(rospy.get_param("~mode", "default")))
@@ -71,17 +116,24 @@ class FollowerNode:
         self.key_max_lead = key_max_lead()
         if self.key is not None:
             self.config = replace(self.config, authenticated=True)
+        self._receiver_factory = receiver_factory
+        # the follower's lock: held only to hand a decoded frame over and for one control step
         self._lock = threading.Lock()
-        self.receiver: Receiver | None = None
+        self.receiver: FrameDecoder | None = None  # used by the decode thread only
         self.follower: Follower | None = None
-        self._frames = self._found = self._packets = 0
+        self._ready = threading.Event()  # receiver and follower exist
+        self._frames = self._found = self._packets = self._late = 0
         self._rx_ms: list[float] = []
+        self._newest_arrival: float | None = None  # node time the newest decoded image arrived
+        self._worker: LatestWorker[tuple[Image, float]] = LatestWorker(self._decode, name="oisac-decode")
         self.pub_cmd = rospy.Publisher(
             str(rospy.get_param("~cmd_topic", "mobile_base/commands/velocity")), Twist, queue_size=1
         )
         self.pub_pose = rospy.Publisher("~pose", Pose2D, queue_size=1)
         self.pub_leader = rospy.Publisher("~leader_velocity", TwistStamped, queue_size=1)
         self.pub_diag = rospy.Publisher("~diagnostics", String, queue_size=1)
+        self._worker.start()
+        rospy.on_shutdown(self.shutdown)
         rospy.Subscriber(
             str(rospy.get_param("~camera_info_topic", "camera/rgb/camera_info")),
             CameraInfo,
@@ -98,40 +150,61 @@ class FollowerNode:
         self._timer = rospy.Timer(rospy.Duration(self.config.period), self._on_timer)
         self._diag_timer = rospy.Timer(rospy.Duration(1.0), self._on_diag)
 
+    def shutdown(self) -> None:
+        """Stop the decode thread (registered with ``rospy.on_shutdown``; a running decode ends first)."""
+        self._worker.stop(timeout=1.0)
+
     def _on_info(self, msg: CameraInfo) -> None:
-        with self._lock:
-            if self.receiver is not None:
-                return
-            try:
-                intr = camera_info_to_intrinsics(msg)
-            except OisacError as err:
-                rospy.logerr_throttle(5, f"bad camera_info: {err}")
-                return
-            self.receiver = Receiver(
+        if self._ready.is_set():
+            return
+        try:
+            intr = camera_info_to_intrinsics(msg)
+            receiver = self._receiver_factory(
                 mode=self.mode,
                 intrinsics=intr,
                 key=self.key,
                 clock=self.key_clock,
                 max_lead=self.key_max_lead,
             )
+        except OisacError as err:
+            rospy.logerr_throttle(5, f"bad camera_info: {err}")
+            return
+        with self._lock:
+            self.receiver = receiver
             self.follower = Follower(self.config, intr, self.layout)
+        self._ready.set()
 
     def _on_image(self, msg: Image) -> None:
+        # nothing here waits for a decode: the image goes to the decode thread's slot
+        if self._ready.is_set():
+            self._worker.submit((msg, rospy.get_time()))
+
+    def _decode(self, job: tuple[Image, float]) -> None:
+        """Decode one image (decode thread), then hand the result to the follower."""
+        msg, arrival = job
+        receiver = self.receiver
+        if receiver is None:
+            return
+        try:
+            result = receiver.receive(image_to_array(msg))
+        except OisacError as err:
+            rospy.logwarn_throttle(5, f"image skipped: {err}")
+            return
+        now = rospy.get_time()  # received: when the decode finished, on the node's clock
+        late = now - arrival > self.config.hold_time
         with self._lock:
-            if self.receiver is None or self.follower is None:
-                return
-            try:
-                result = self.receiver.receive(image_to_array(msg))
-            except OisacError as err:
-                rospy.logwarn_throttle(5, f"image skipped: {err}")
-                return
             self._frames += 1
             self._found += result.points is not None
             self._packets += result.packet is not None
             self._rx_ms.append(result.timings.get("total", 0.0) * 1e3)
-            now = rospy.get_time()
-            # stamped at exposure (a camera driver's header), judged fresh by its arrival
-            self.follower.observe(msg.header.stamp.to_sec() or now, result, received=now)
+            self._newest_arrival = arrival
+            if late:
+                # older than the follower's hold time before it could be used: the follower
+                # would take its pose as fresh, so it never sees it, and brakes without it
+                self._late += 1
+            elif self.follower is not None:
+                # stamped at exposure (a camera driver's header), judged fresh by its decode's end
+                self.follower.observe(msg.header.stamp.to_sec() or arrival, result, received=now)
 
     def _on_timer(self, _event: object) -> None:
         with self._lock:
@@ -149,18 +222,54 @@ class FollowerNode:
         lv.twist.linear.x, lv.twist.angular.z = float(u_hat[0]), float(u_hat[1])
         self.pub_leader.publish(lv)
 
-    def _on_diag(self, _event: object) -> None:
+    def diagnostics(self) -> dict[str, Any]:
+        """The counts since the last call (and reset them), as the ``~diagnostics`` line reports them.
+
+        Returns:
+            ``frames`` (decoded), ``detection_rate``, ``packet_rate``, ``receiver_ms_median``
+            (the receiver's own timing), ``dropped`` (images replaced before they were decoded),
+            ``late`` (decoded more than ``~hold_time`` after they arrived, not used),
+            ``decode_ms_median`` and ``decode_ms_max`` (wall time per decode, conversion
+            included), ``decoding_s`` (how long the decode now running has run, None when
+            idle), ``frame_age_s`` (since the newest decoded image arrived, None before any),
+            ``decoder_alive``, and ``follower`` (the Follower's own ``diagnostics()``, where
+            it has one).
+        """
+        stats = self._worker.take_stats()
+        now = rospy.get_time()
         with self._lock:
-            frames, found, packets, rx = self._frames, self._found, self._packets, self._rx_ms
-            self._frames = self._found = self._packets = 0
+            frames, found, packets, late = self._frames, self._found, self._packets, self._late
+            rx = self._rx_ms
+            self._frames = self._found = self._packets = self._late = 0
             self._rx_ms = []
-        diag = {
+            arrival = self._newest_arrival
+            report = getattr(self.follower, "diagnostics", None)
+            follower = report() if callable(report) else None
+        diag: dict[str, Any] = {
             "frames": frames,
             "detection_rate": found / frames if frames else None,
             "packet_rate": packets / frames if frames else None,
             "receiver_ms_median": statistics.median(rx) if rx else None,
+            "dropped": stats.dropped,
+            "late": late,
+            "decode_ms_median": stats.busy_ms_median,
+            "decode_ms_max": stats.busy_ms_max,
+            "decoding_s": stats.running_s,
+            "frame_age_s": None if arrival is None else now - arrival,
+            "decoder_alive": self._worker.alive,
         }
-        self.pub_diag.publish(String(data=json.dumps(diag)))
+        if isinstance(follower, dict):
+            diag["follower"] = follower
+        return diag
+
+    def _on_diag(self, _event: object) -> None:
+        self.pub_diag.publish(String(data=json.dumps(self.diagnostics(), default=_jsonable)))
+
+
+def _jsonable(value: object) -> object:
+    """What ``json.dumps`` cannot write itself: numpy scalars and arrays as numbers, else text."""
+    tolist = getattr(value, "tolist", None)
+    return tolist() if callable(tolist) else str(value)
 
 
 def main() -> None:
