@@ -6,7 +6,6 @@ every frame it decodes is too old to use. With the real receiver the same feed i
 followed. Without rospy these tests are skipped, unless OISAC_REQUIRE_ROS=1 (as in CI).
 """
 
-# ruff: noqa: E402 - rospy is imported (or the module skipped) before the ROS imports
 from __future__ import annotations
 
 import json
@@ -24,21 +23,13 @@ import numpy as np
 import pytest
 
 if os.environ.get("OISAC_REQUIRE_ROS") == "1":
-    import rospy
-rospy = pytest.importorskip("rospy")
-from geometry_msgs.msg import Twist
-from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import String
+    import rospy  # noqa: F401 - a missing ROS fails here instead of skipping
+pytest.importorskip("rospy")
 
-from oisac.link.packet import Packet
-from oisac.link.transmitter import FrameRenderer
-from oisac.ros.convert import array_to_image, intrinsics_to_camera_info
 from oisac.ros.decode_worker import LatestWorker
-from oisac.sensing.camera import CameraIntrinsics
-from oisac.sensing.geometry import RelativePose
-from oisac.sim.camera_model import CameraEffects, CameraModel
 
-SLOW_FOLLOWER = Path(__file__).with_name("ros_slow_follower.py")
+HERE = Path(__file__).parent
+SLOW_FOLLOWER, PROBE = HERE / "ros_slow_follower.py", HERE / "ros_async_probe.py"
 Start = Callable[..., "subprocess.Popen[bytes]"]
 
 
@@ -49,14 +40,19 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def ros_start() -> Iterator[Start]:
-    """A private rosmaster and a function that starts a node: ``start(argv, name, **params)``."""
+def ros_start(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict[str, str], Start]]:
+    """A private rosmaster, its environment, and ``start(argv, name, **params)`` to start a node.
+
+    This process makes no rospy node of its own (rospy allows one per process, never restarted,
+    and tests/test_ros.py makes one): tests/ros_async_probe.py does the measuring.
+    """
+    logs = tmp_path_factory.mktemp("ros_async")
     port = _free_port()
     env = dict(
         os.environ,
         ROS_MASTER_URI=f"http://127.0.0.1:{port}",
         ROS_IP="127.0.0.1",
-        ROS_HOME=os.environ.get("TMPDIR", "/tmp"),
+        ROS_HOME=str(logs),
     )
     env.pop("ROS_HOSTNAME", None)
     master = subprocess.Popen(
@@ -65,7 +61,6 @@ def ros_start() -> Iterator[Start]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP")})
     import rosgraph
 
     deadline = time.monotonic() + 20
@@ -74,16 +69,17 @@ def ros_start() -> Iterator[Start]:
             master.kill()
             pytest.fail("rosmaster did not come up")
         time.sleep(0.2)
-    rospy.init_node("oisac_async_test", anonymous=True, disable_signals=True)
     procs: list[subprocess.Popen[bytes]] = []
 
     def start(argv: list[str], name: str, **params: object) -> subprocess.Popen[bytes]:
         args = [sys.executable, *argv, f"__name:={name}"] + [f"_{k}:={v}" for k, v in params.items()]
-        p = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        # stderr to a file: a pipe nobody reads could fill and stall the node being timed
+        with (logs / f"{name}.stderr").open("wb") as err:
+            p = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=err)
         procs.append(p)
         return p
 
-    yield start
+    yield env, start
     for p in procs:
         p.terminate()
     for p in procs:
@@ -91,101 +87,39 @@ def ros_start() -> Iterator[Start]:
             p.wait(timeout=10)
         except subprocess.TimeoutExpired:
             p.kill()
-    rospy.signal_shutdown("tests done")
     master.terminate()
     master.wait(timeout=10)
 
 
-class LeaderFeed:
-    """Publishes what the follower's camera sees of a leader screen 1 m ahead, at 30 Hz.
-
-    The screen shows v = 0.2 m/s with a sequence number that advances every third camera frame
-    (a 10 Hz link seen by a 30 Hz camera); each image goes with a CameraInfo, both stamped now.
-    """
-
-    def __init__(self, ns: str) -> None:
-        self.intrinsics = CameraIntrinsics.default()
-        self._renderer = FrameRenderer(mode="default")
-        self._camera = CameraModel(np.random.default_rng(0), intrinsics=self.intrinsics)
-        self._pub_image = rospy.Publisher(f"{ns}/image_raw", Image, queue_size=1)
-        self._pub_info = rospy.Publisher(f"{ns}/camera_info", CameraInfo, queue_size=1)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self.sent = 0
-
-    def __enter__(self) -> LeaderFeed:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
-
-    def _run(self) -> None:
-        effects = CameraEffects(defocus_sigma_px=0.5, noise_sigma=2.0, jpeg_quality=None)
-        pose = RelativePose.from_screen_distance(1.0)
-        shot = None
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            if self.sent % 3 == 0 or shot is None:
-                screen = self._renderer.render(Packet(v=0.2, omega=0.0, seq=(self.sent // 3) % 4096))
-                shot = self._camera.capture(screen, pose, effects)
-            img = array_to_image(shot.image)
-            img.header.stamp = rospy.Time.now()
-            info = intrinsics_to_camera_info(self.intrinsics)
-            info.header = img.header
-            self._pub_info.publish(info)
-            self._pub_image.publish(img)
-            self.sent += 1
-            next_t += 1 / 30
-            self._stop.wait(max(0.0, next_t - time.monotonic()))
+def _probe(env: dict[str, str], ns: str, node: str, window: float) -> dict[str, Any]:
+    """Run tests/ros_async_probe.py against the node: what it sent, and the commands it measured."""
+    out = subprocess.run(
+        [sys.executable, str(PROBE), ns, node, str(window)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=window + 120,
+    )
+    lines = out.stdout.strip().splitlines()
+    assert lines, out.stderr
+    result: dict[str, Any] = json.loads(lines[-1])
+    assert out.returncode == 0 and result["error"] is None, (result["error"], out.stderr)
+    return result
 
 
-class Recorder:
-    """Receipt times (test process's monotonic clock) of the node's commands, and its diagnostics."""
-
-    def __init__(self, cmd_topic: str, node: str) -> None:
-        self.cmds: list[tuple[float, float, float]] = []  # (received, v, omega)
-        self.diags: list[dict[str, Any]] = []
-        self._subs = [
-            rospy.Subscriber(cmd_topic, Twist, self._on_cmd, queue_size=100),
-            rospy.Subscriber(f"/{node}/diagnostics", String, self._on_diag, queue_size=100),
-        ]
-
-    def _on_cmd(self, msg: Twist) -> None:
-        self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
-
-    def _on_diag(self, msg: String) -> None:
-        self.diags.append(json.loads(msg.data))
-
-    def wait_for_commands(self, timeout: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not self.cmds:
-            if time.monotonic() > deadline:
-                pytest.fail("the follower node never published a command")
-            time.sleep(0.1)
-
-    def rate(self, duration: float) -> tuple[float, float, list[tuple[float, float, float]]]:
-        """Record ``duration`` s of commands from now: their mean rate (Hz), longest gap (s), and them."""
-        first = len(self.cmds)
-        time.sleep(duration)
-        window = self.cmds[first:]
-        if len(window) < 2:
-            pytest.fail(f"{len(window)} commands in {duration} s")
-        times = np.array([c[0] for c in window])
-        return (len(times) - 1) / float(times[-1] - times[0]), float(np.diff(times).max()), window
-
-    def close(self) -> None:
-        for sub in self._subs:
-            sub.unregister()
+def _rate(window: list[list[float]]) -> tuple[float, float]:
+    """Mean rate (Hz) of commands from their receipt times, first to last, and the longest gap (s)."""
+    assert len(window) >= 2
+    times = np.array([c[0] for c in window])
+    return (len(times) - 1) / float(times[-1] - times[0]), float(np.diff(times).max())
 
 
 @pytest.mark.parametrize("wait", ["sleep", "busy"])
 def test_follower_publishes_on_time_and_stops_while_each_decode_takes_2_s(ros_start, wait):
     """Issue 13: 10 Hz ± 10% while a 2 s decode is forced; every frame comes too late: a stop."""
-    ns, node = f"slow_{wait}", f"slow_follower_{wait}"
-    rec = Recorder(f"/{ns}/cmd_vel", node)
-    ros_start(
+    env, start = ros_start
+    ns, node = f"/slow_{wait}", f"slow_follower_{wait}"
+    start(
         [str(SLOW_FOLLOWER), "2.0", wait],
         node,
         image_topic=f"{ns}/image_raw",
@@ -193,33 +127,28 @@ def test_follower_publishes_on_time_and_stops_while_each_decode_takes_2_s(ros_st
         cmd_topic=f"{ns}/cmd_vel",
         s_bar="[0.75,0.0,0.0]",
     )
-    try:
-        with LeaderFeed(ns) as feed:
-            rec.wait_for_commands()
-            time.sleep(1.0)
-            rate, gap, window = rec.rate(6.0)  # three forced decodes, at least
-            time.sleep(2.5)  # one more diagnostics report after the window
-        assert feed.sent > 200
-        print(f"{wait}: {rate:.3f} Hz over {len(window)} commands, longest gap {gap * 1e3:.0f} ms")
-        assert 9.0 <= rate <= 11.0
-        # the leader is 0.25 m too far and driving: a fresh frame would drive the follower on
-        assert all(v == 0.0 and w == 0.0 for _, v, w in rec.cmds)
-        decoded = [d for d in rec.diags if d["decode_ms_max"] is not None]
-        assert decoded and min(d["decode_ms_max"] for d in decoded) >= 1900.0
-        assert sum(d["late"] for d in rec.diags) >= 3 and sum(d["frames"] for d in rec.diags) >= 3
-        assert sum(d["dropped"] for d in rec.diags) > 100  # 30 Hz in, 0.5 Hz decoded
-        assert any(d["decoding_s"] is not None for d in rec.diags)
-        assert all(d["decoder_alive"] for d in rec.diags)
-        ages = [d["frame_age_s"] for d in rec.diags if d["frame_age_s"] is not None]
-        assert ages and max(ages) >= 2.0  # the newest decoded image is always over 2 s old
-    finally:
-        rec.close()
+    got = _probe(env, ns, node, 6.0)  # three forced decodes, at least
+    rate, gap = _rate(got["window"])
+    print(f"{wait}: {rate:.3f} Hz over {len(got['window'])} commands, longest gap {gap * 1e3:.0f} ms")
+    assert got["sent"] > 200
+    assert 9.0 <= rate <= 11.0
+    # the leader is 0.25 m too far and driving: a fresh frame would drive the follower on
+    assert all(v == 0.0 and w == 0.0 for _, v, w in got["cmds"])
+    diags = got["diags"]
+    decoded = [d for d in diags if d["decode_ms_max"] is not None]
+    assert decoded and min(d["decode_ms_max"] for d in decoded) >= 1900.0
+    assert sum(d["late"] for d in diags) >= 3 and sum(d["frames"] for d in diags) >= 3
+    assert sum(d["dropped"] for d in diags) > 100  # 30 Hz in, 0.5 Hz decoded
+    assert any(d["decoding_s"] is not None for d in diags)
+    assert all(d["decoder_alive"] for d in diags)
+    ages = [d["frame_age_s"] for d in diags if d["frame_age_s"] is not None]
+    assert ages and max(ages) >= 2.0  # the newest decoded image is always over 2 s old
 
 
 def test_follower_with_the_real_receiver_decodes_and_follows(ros_start):
-    ns, node = "fast", "fast_follower"
-    rec = Recorder(f"/{ns}/cmd_vel", node)
-    ros_start(
+    env, start = ros_start
+    ns, node = "/fast", "fast_follower"
+    start(
         ["-m", "oisac.ros.follower_node"],
         node,
         image_topic=f"{ns}/image_raw",
@@ -227,20 +156,14 @@ def test_follower_with_the_real_receiver_decodes_and_follows(ros_start):
         cmd_topic=f"{ns}/cmd_vel",
         s_bar="[0.75,0.0,0.0]",
     )
-    try:
-        with LeaderFeed(ns):
-            rec.wait_for_commands()
-            time.sleep(1.0)
-            rate, _, window = rec.rate(4.0)
-            time.sleep(1.5)
-        assert 9.0 <= rate <= 11.0
-        assert max(v for _, v, _ in window) > 0.1  # the leader is ahead and driving: it follows
-        reports = [d for d in rec.diags if d["frames"]]
-        assert reports and max(d["packet_rate"] for d in reports) > 0.9
-        assert sum(d["late"] for d in reports) == 0
-        assert max(d["decode_ms_max"] for d in reports) < 500.0
-    finally:
-        rec.close()
+    got = _probe(env, ns, node, 4.0)
+    rate, _ = _rate(got["window"])
+    assert 9.0 <= rate <= 11.0
+    assert max(v for _, v, _ in got["window"]) > 0.1  # the leader is ahead and driving: it follows
+    reports = [d for d in got["diags"] if d["frames"]]
+    assert reports and max(d["packet_rate"] for d in reports) > 0.9
+    assert sum(d["late"] for d in reports) == 0
+    assert max(d["decode_ms_max"] for d in reports) < 500.0
 
 
 def test_latest_worker_keeps_the_newest_item_and_stops():
