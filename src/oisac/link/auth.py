@@ -201,6 +201,40 @@ class FreshnessVerifier:
         self.last = last
         self.clock = clock
         self.max_lead = check_max_lead(max_lead)
+        self._pending: list[int] | None = None  # counters accepted in the open image
+
+    def begin_image(self) -> None:
+        """Start one camera image, verified against the state from before it.
+
+        Until :meth:`end_image`, accepting a packet does not advance the last counter.
+
+        Two screens of one image (the leader and a relay re-showing its frames, or two screens
+        showing one counter) are then both accepted if both are fresh; a replay of a counter
+        not newer than the last one accepted before the image is still refused.
+        """
+        self._pending = []
+
+    @property
+    def pending(self) -> tuple[int, ...]:
+        """Counters accepted since :meth:`begin_image`, in order (empty outside an image)."""
+        return tuple(self._pending or ())
+
+    def end_image(self) -> int | None:
+        """Close the image: the newest counter accepted in it becomes the last accepted one.
+
+        Returns:
+            That counter, or None if the image had no accepted packet.
+        """
+        pending, self._pending = self._pending, None
+        if not pending:
+            return None
+        self.commit(max(pending))
+        return max(pending)
+
+    def commit(self, counter: int) -> None:
+        """Make ``counter`` the last accepted one, if it is newer."""
+        if self.last is None or counter > self.last:
+            self.last = counter
 
     def candidates(self, seq: int) -> list[int]:
         """Full counters whose low 12 bits are ``seq``, most plausible first."""
@@ -219,13 +253,19 @@ class FreshnessVerifier:
     def verify(self, payload: bytes, tag: bytes, seq: int) -> int:
         """The full counter of an authentic, fresh packet; it becomes the last accepted one.
 
+        Inside an image (:meth:`begin_image`), it is only recorded in :attr:`pending` and
+        becomes the last accepted one at :meth:`end_image` if it is the image's newest.
+
         Raises:
             DecodeError: No candidate counter gives this tag (forged or corrupted, or a replay
                 whose counter is not newer).
         """
         for counter in self.candidates(seq):
             if hmac.compare_digest(self.key.tag(payload, counter), tag):
-                self.last = counter
+                if self._pending is None:
+                    self.last = counter
+                else:
+                    self._pending.append(counter)
                 return counter
         # only to name the failure: is it a recent counter of ours, replayed?
         older: list[int] = []

@@ -88,6 +88,15 @@ class CopyDecoder:
             return packet, contrast, ""
         return None, best_contrast, reason
 
+    @property
+    def last_cells(self) -> np.ndarray | None:
+        """Cells of the last decoded packet, all copies (what a blend is re-read against)."""
+        return self._older
+
+    @last_cells.setter
+    def last_cells(self, cells: np.ndarray | None) -> None:
+        self._older = cells
+
     def _attempts(self, cell_means: np.ndarray) -> Iterator[tuple[np.ndarray, float, bool]]:
         """Cell values to demodulate, each with its least spread and whether it is a plain read.
 

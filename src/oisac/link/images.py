@@ -7,9 +7,14 @@ import numpy as np
 
 from oisac.errors import InputError
 
-__all__ = ["MIN_IMAGE_SIDE", "GrayFrame"]
+__all__ = ["MAX_IMAGE_PIXELS", "MIN_IMAGE_SIDE", "GrayFrame"]
 
+#: Least width and height of an image the receiver takes, pixels.
 MIN_IMAGE_SIDE = 16
+#: Most pixels (width x height) of an image the receiver takes: 4096 x 4096, 16.7 Mpx, eight
+#: times a 1920 x 1080 camera. Larger images are refused before any conversion or allocation
+#: (a 30000 x 30000 PNG would need gigabytes to turn grey and search).
+MAX_IMAGE_PIXELS = 4096 * 4096
 
 
 class GrayFrame:
@@ -20,14 +25,16 @@ class GrayFrame:
 
     Args:
         image: The camera image.
+        max_pixels: Most pixels (width x height) accepted, checked before anything else is done
+            with the image.
 
     Raises:
-        InputError: Not an array, empty, too small, a wrong shape or dtype, or float values
-            outside [0, 1] or not finite.
+        InputError: Not an array, empty, too small or too large, a wrong shape or dtype, or
+            float values outside [0, 1] or not finite.
     """
 
-    def __init__(self, image: object) -> None:
-        self._src = _as_uint8(image)
+    def __init__(self, image: object, max_pixels: int = MAX_IMAGE_PIXELS) -> None:
+        self._src = _as_uint8(image, max_pixels)
         self.shape: tuple[int, int] = (int(self._src.shape[0]), int(self._src.shape[1]))
         self._full: np.ndarray | None = self._src if self._src.ndim == 2 else None
 
@@ -54,7 +61,7 @@ class GrayFrame:
         return out
 
 
-def _as_uint8(image: object) -> np.ndarray:
+def _as_uint8(image: object, max_pixels: int) -> np.ndarray:
     """The image as a C-contiguous uint8 array, (H, W) or (H, W, 3|4) (see :class:`GrayFrame`)."""
     if not isinstance(image, np.ndarray):
         raise InputError(f"image must be a numpy array, got {type(image).__name__}")
@@ -64,6 +71,11 @@ def _as_uint8(image: object) -> np.ndarray:
         raise InputError(f"image must have shape (H, W), (H, W, 3) or (H, W, 4), got {image.shape}")
     if image.shape[0] < MIN_IMAGE_SIDE or image.shape[1] < MIN_IMAGE_SIDE:
         raise InputError(f"image is too small: {image.shape[1]}x{image.shape[0]} px")
+    if image.shape[0] * image.shape[1] > max_pixels:
+        raise InputError(
+            f"image is too large: {image.shape[1]}x{image.shape[0]} px is over the limit of "
+            f"{max_pixels} pixels ({max_pixels / 1e6:.1f} Mpx)"
+        )
     if image.dtype == np.uint8:
         img = image
     elif image.dtype == np.uint16:

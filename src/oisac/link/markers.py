@@ -16,29 +16,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quads
 from oisac.link.layout import ScreenLayout
+from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
 
 __all__ = ["MarkerCandidate", "find_candidates", "find_screen", "stripe_score"]
-
-# Area ratios of the nested contours to the outer one; the layout's are (4/6)^2 and (2/6)^2,
-# binarisation of small blurred markers moves them a lot.
-_HOLE_RATIO = (0.12, 0.8)
-_CORE_RATIO = (0.02, 0.45)
-_MIN_AREA_PX = 20.0
-_MAX_CANDIDATES = 40
-_MIN_PAIR_GAP = 1.0  # least centre distance of two markers of an edge, in marker sizes
-# screens without long-edge stripes: two facing short edges
-_MAX_SHORT_EDGES = 24  # largest short edges paired with each other
-_EDGE_RATIO = 2.5  # largest length (and marker size) ratio of the two sides
-_EDGE_COS = 0.9  # least |cos| of the angle between the two sides (about 25 degrees)
-_EDGE_GAP = (0.6, 4.5)  # distance between the sides' middles over their length (L1/L2 = 2.3)
-_TEMPLATE_MISSES = 1  # neighbouring samples of a short edge's template allowed out of order
-_TEMPLATE_CONTRAST = 15.0  # least white-black spread of the template's samples, grey levels
-_OFFSET = -8  # a pixel is white if it is this much above the mean of its window, grey levels
-_SATURATED = 250  # grey level at and above which a pixel counts as white whatever its surround
-_SPECKLE_WINDOW = 9  # pixels
-_SPECKLE_DENSITY = 0.15  # fraction of corner pixels in the window above which it is noise
 
 
 @dataclass(frozen=True)
@@ -57,22 +40,48 @@ class MarkerCandidate:
     quad: np.ndarray | None
 
 
-def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 0)) -> list[MarkerCandidate]:
+def find_candidates(
+    gray: np.ndarray,
+    block: int,
+    offset: tuple[int, int] = (0, 0),
+    params: DetectorParams = DEFAULT_PARAMS,
+    rotation: int = 0,
+    counters: dict[str, int] | None = None,
+) -> list[MarkerCandidate]:
     """Nested-square candidates in a grey image.
+
+    Concentric contours (a nest of squares, or the two candidates one marker can give) keep
+    at most ``params.max_per_nest`` members, and the cap prefers each nest's outermost member,
+    so that nests cannot fill the list. Beyond the cap, the largest half is kept and the rest
+    is a window that moves with ``rotation`` over the others: a fixed set of look-alikes
+    cannot keep a smaller real marker out frame after frame.
 
     Args:
         gray: (H, W) uint8 image or region of interest.
         block: Adaptive-threshold window, pixels (odd, >= 3).
         offset: ``(x, y)`` of the region's top-left corner in the full image.
+        params: Tuning values and caps.
+        rotation: Which window of the candidates beyond the cap to keep (e.g. a frame count).
+        counters: Work counts to add to (``contours``, ``nests``, ``candidates``).
 
     Returns:
-        Candidates in full-image pixel coordinates, largest first, at most 40.
+        Candidates in full-image pixel coordinates, largest first, at most
+        ``params.max_candidates``.
     """
-    binary = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, _OFFSET)
+    p = params
+    binary = cv2.adaptiveThreshold(
+        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, p.threshold_offset
+    )
     # a clipped white (an exposure set for a dark room) is never above its own mean: keep it
-    clipped = cv2.threshold(gray, _SATURATED - 1, 255, cv2.THRESH_BINARY)[1]
+    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
     cv2.bitwise_or(binary, clipped, dst=binary)
-    _clear_speckle(binary)
+    if (p.speckle_window, p.speckle_density) == (
+        DEFAULT_PARAMS.speckle_window,
+        DEFAULT_PARAMS.speckle_density,
+    ):
+        _clear_speckle(binary)
+    else:
+        _clear_speckle(binary, p.speckle_window, p.speckle_density)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
@@ -82,35 +91,107 @@ def find_candidates(gray: np.ndarray, block: int, offset: tuple[int, int] = (0, 
     areas = _contour_areas(contours)
     hole = _largest_children(parent, areas)
     core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
-    ok = (areas >= _MIN_AREA_PX) & (core >= 0)
+    ok = (areas >= p.min_area_px) & (core >= 0)
     ratio_hole = areas[hole] / np.maximum(areas, 1e-9)
     ratio_core = areas[core] / np.maximum(areas, 1e-9)
-    ok &= (_HOLE_RATIO[0] < ratio_hole) & (ratio_hole < _HOLE_RATIO[1])
-    ok &= (_CORE_RATIO[0] < ratio_core) & (ratio_core < _CORE_RATIO[1])
+    ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
+    ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
+    depth = _nest_depth(contours, parent, ok, areas, p.nest_centre_tolerance)
+    ok &= depth < p.max_per_nest
+    # outermost members of each nest first, then by size; the cap on the per-contour calls
+    picked = np.flatnonzero(ok)
+    picked = picked[np.lexsort((-areas[picked], depth[picked]))][: p.max_nests_examined]
+    if counters is not None:
+        counters["contours"] = counters.get("contours", 0) + len(contours)
+        counters["nests"] = counters.get("nests", 0) + int(picked.size)
     off = np.asarray(offset, dtype=np.float64)
-    found: list[MarkerCandidate] = []
-    for i in np.flatnonzero(ok).tolist():
+    found: list[tuple[int, MarkerCandidate]] = []
+    for i in picked.tolist():
         cnt = contours[i]
         hull = cv2.convexHull(cnt)
-        if areas[i] < 0.8 * cv2.contourArea(hull):
+        if areas[i] < p.min_convexity * cv2.contourArea(hull):
             continue
         m = cv2.moments(contours[int(core[i])])
         if m["m00"] <= 0:
             continue
         core_centre = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-        quad = cv2.approxPolyDP(hull, 0.08 * cv2.arcLength(hull, True), True)
-        found.append(
-            MarkerCandidate(
-                centre=core_centre + off,
-                size=float(np.sqrt(areas[i])),
-                quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
-            )
+        quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
+        cand = MarkerCandidate(
+            centre=core_centre + off,
+            size=float(np.sqrt(areas[i])),
+            quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
         )
-    found.sort(key=lambda c: -c.size)
-    return found[:_MAX_CANDIDATES]
+        found.append((int(depth[i]), cand))
+    kept = _cap(found, p.max_candidates, rotation)
+    if counters is not None:
+        counters["candidates"] = counters.get("candidates", 0) + len(kept)
+    return kept
 
 
-def _clear_speckle(binary: np.ndarray) -> None:
+def _cap(found: list[tuple[int, MarkerCandidate]], cap: int, rotation: int) -> list[MarkerCandidate]:
+    """At most ``cap`` candidates, largest first: nest heads before inner members, then size.
+
+    Over the cap, the first half is kept and the rest fills from a window over the others
+    that starts ``rotation`` windows further each time.
+    """
+    found.sort(key=lambda dc: (dc[0], -dc[1].size))
+    ranked = [c for _, c in found]
+    if len(ranked) > cap:
+        head, rest = ranked[: cap // 2], ranked[cap // 2 :]
+        width = cap - len(head)
+        start = (rotation * width) % len(rest)
+        ranked = head + [rest[(start + k) % len(rest)] for k in range(width)]
+    ranked.sort(key=lambda c: -c.size)
+    return ranked
+
+
+def _nest_depth(
+    contours: Sequence[np.ndarray], parent: np.ndarray, ok: np.ndarray, areas: np.ndarray, tolerance: float
+) -> np.ndarray:
+    """For each contour, how many candidate contours (``ok``) enclose it concentrically.
+
+    The nearest enclosing candidate of every contour is found by pointer doubling over the
+    hierarchy (log of the depth in numpy steps, however deep a nest is); a candidate is in
+    its nest if its box centre is within ``tolerance`` outer sizes of the encloser's.
+    """
+    centres = _box_centres(contours)
+    # nearest strict ancestor that is a candidate (or -1), by pointer doubling: a non-candidate
+    # ancestor's own pointer stops at the same candidate
+    up = parent.astype(np.intp).copy()
+    done = (up < 0) | ok[np.maximum(up, 0)]
+    while not done.all():
+        up = np.where(done, up, up[np.maximum(up, 0)])
+        done = (up < 0) | ok[np.maximum(up, 0)]
+    size = np.sqrt(np.maximum(areas, 0.0))
+    anc = np.maximum(up, 0)
+    near = np.hypot(*(centres - centres[anc]).T) < tolerance * size[anc]
+    link = np.where((up >= 0) & ok & near, up, -1)
+    # depth = length of the chain of concentric links above, by pointer doubling too
+    depth = (link >= 0).astype(np.intp)
+    jump = link.copy()
+    while (jump >= 0).any():
+        j = np.maximum(jump, 0)
+        depth = np.where(jump >= 0, depth + depth[j], depth)
+        jump = np.where(jump >= 0, jump[j], -1)
+    return depth
+
+
+def _box_centres(contours: Sequence[np.ndarray]) -> np.ndarray:
+    """(N, 2) centres of the contours' bounding boxes."""
+    lengths = np.fromiter((len(c) for c in contours), dtype=np.intp, count=len(contours))
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.zeros(len(contours), dtype=np.intp)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
+    return np.asarray(0.5 * (lo + hi), dtype=np.float64)
+
+
+def _clear_speckle(
+    binary: np.ndarray,
+    window: int = DEFAULT_PARAMS.speckle_window,
+    density_limit: float = DEFAULT_PARAMS.speckle_density,
+) -> None:
     """Blank, in place, regions where the binary image flips in both directions at most pixels.
 
     A marker is made of bars at least a module wide, so its binary image has such "corner"
@@ -122,8 +203,8 @@ def _clear_speckle(binary: np.ndarray) -> None:
     corner = cv2.bitwise_and(
         cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]), cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1])
     )
-    density = cv2.blur(corner, (_SPECKLE_WINDOW, _SPECKLE_WINDOW))
-    binary[:-1, :-1][density > _SPECKLE_DENSITY * 255] = 0
+    density = cv2.blur(corner, (window, window))
+    binary[:-1, :-1][density > density_limit * 255] = 0
 
 
 def _contour_areas(contours: Sequence[np.ndarray]) -> np.ndarray:
@@ -150,14 +231,14 @@ def _largest_children(parent: np.ndarray, areas: np.ndarray) -> np.ndarray:
     return best
 
 
-def _count_white_runs(profile: np.ndarray) -> int:
+def _count_white_runs(profile: np.ndarray, params: DetectorParams = DEFAULT_PARAMS) -> int:
     """White runs in a profile, with hysteresis; -1 if it has too little contrast."""
-    k = max(profile.size // 20, 0)
+    k = max(profile.size // 20, 0)  # the 5% tails are outliers
     part = np.partition(profile, [k, profile.size - 1 - k])
     lo, hi = float(part[k]), float(part[profile.size - 1 - k])
-    if hi - lo < 20:
+    if hi - lo < params.run_contrast:
         return -1
-    mid, hyst = (lo + hi) / 2, 0.12 * (hi - lo)
+    mid, hyst = (lo + hi) / 2, params.run_hysteresis * (hi - lo)
     # samples inside the hysteresis band keep the previous state, so drop them
     decided = profile[(profile > mid + hyst) | (profile < mid - hyst)] > mid
     if decided.size == 0:
@@ -167,7 +248,10 @@ def _count_white_runs(profile: np.ndarray) -> int:
 
 
 def _pair_kinds(
-    gray: np.ndarray, cands: list[MarkerCandidate], layout: ScreenLayout
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    params: DetectorParams = DEFAULT_PARAMS,
 ) -> dict[tuple[int, int], int]:
     """Stripe count (long or short edge) seen between candidate pairs that show one.
 
@@ -191,13 +275,15 @@ def _pair_kinds(
     mean_size = 0.5 * (sizes[ii] + sizes[jj])
     # neighbours are at least a marker apart (the default layout's short edges: 1.6 sizes, less
     # when a bright screen blooms and the outer contours grow)
-    near = (ratio > 0.4) & (ratio < 2.5) & (_MIN_PAIR_GAP * mean_size < dist) & (dist < 10 * mean_size)
+    lo, hi = params.pair_size_ratio
+    near = (lo < ratio) & (ratio < hi)
+    near &= (params.min_pair_gap * mean_size < dist) & (dist < params.max_pair_gap * mean_size)
     ii, jj, dist = ii[near], jj[near], dist[near]
     if ii.size == 0:
         return kinds
     if not layout.stripes_long:
         # a few runs tell little: a short edge must show the template's rings and bars in place
-        on = _on_template(gray, centres[ii], centres[jj], layout)
+        on = _on_template(gray, centres[ii], centres[jj], layout, params)
         return {(i, j): layout.stripes_short for i, j in zip(ii[on].tolist(), jj[on].tolist(), strict=True)}
     # every profile (two samples a pixel) in one sampling call
     counts = (2 * dist).astype(np.intp) + 1
@@ -207,13 +293,15 @@ def _pair_kinds(
     pts = centres[ii[pair]] + t[:, None] * (centres[jj[pair]] - centres[ii[pair]])
     values = sample(gray, pts)
     for n, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
-        runs = _count_white_runs(values[starts[n] : starts[n] + counts[n]])
+        runs = _count_white_runs(values[starts[n] : starts[n] + counts[n]], params)
         if runs in expected:
             kinds[(i, j)] = expected[runs]
     return kinds
 
 
-def _on_template(gray: np.ndarray, start: np.ndarray, end: np.ndarray, layout: ScreenLayout) -> np.ndarray:
+def _on_template(
+    gray: np.ndarray, start: np.ndarray, end: np.ndarray, layout: ScreenLayout, params: DetectorParams
+) -> np.ndarray:
     """Which centre-to-centre lines alternate where a short edge of the layout does, (N,) bool.
 
     A short edge keeps its depth along its length when the screen turns about its vertical
@@ -226,24 +314,8 @@ def _on_template(gray: np.ndarray, start: np.ndarray, end: np.ndarray, layout: S
     sign = np.where(white[1:], 1.0, -1.0)
     wrong = ((np.diff(values, axis=1) * sign) <= 0).sum(axis=1)
     spread = values[:, white].mean(axis=1) - values[:, ~white].mean(axis=1)
-    return np.asarray((wrong <= _TEMPLATE_MISSES) & (spread >= _TEMPLATE_CONTRAST), dtype=bool)
-
-
-def _order_quad(pts: np.ndarray) -> list[int] | None:
-    """Indices of four points in the order A (top-left), B (top-right), C, D; None if not convex."""
-    by_y = np.argsort(pts[:, 1], kind="stable")
-    top = sorted(by_y[:2].tolist(), key=lambda n: pts[n, 0])
-    bottom = sorted(by_y[2:].tolist(), key=lambda n: pts[n, 0])
-    order = [top[0], top[1], bottom[0], bottom[1]]
-    ring = pts[[order[0], order[1], order[3], order[2]]].tolist()
-    signs = set()
-    for k in range(4):  # sign of the turn at each corner
-        (x0, y0), (x1, y1), (x2, y2) = ring[k], ring[(k + 1) % 4], ring[(k + 2) % 4]
-        cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)
-        signs.add(cross > 0 if cross != 0 else None)
-    if None in signs or len(signs) > 1:
-        return None
-    return order
+    ok = (wrong <= params.template_misses) & (spread >= params.template_contrast)
+    return np.asarray(ok, dtype=bool)
 
 
 def stripe_score(
@@ -251,6 +323,7 @@ def stripe_score(
     screen_to_image: np.ndarray,
     layout: ScreenLayout,
     warp: Callable[[np.ndarray], np.ndarray] | None = None,
+    params: DetectorParams = DEFAULT_PARAMS,
 ) -> float:
     """Fraction of neighbouring stripes and gaps whose brightness order matches the layout.
 
@@ -259,6 +332,7 @@ def stripe_score(
         screen_to_image: 3x3 homography from screen pixels to (ideal) image pixels.
         layout: Screen layout.
         warp: Optional map of (N, 2) ideal pixels to raw pixels (lens distortion).
+        params: Tuning values (``stripe_contrast``).
 
     Returns:
         Score in [0, 1]; 0 if the white/black contrast is too low to tell.
@@ -268,7 +342,7 @@ def stripe_score(
     if warp is not None:
         img_pts = warp(img_pts)
     values = sample(gray, img_pts)
-    if values[white].mean() - values[~white].mean() < 15:
+    if values[white].mean() - values[~white].mean() < params.stripe_contrast:
         return 0.0
     rises = (values[nxt] - values[prev]) * np.where(white[nxt], 1.0, -1.0)
     return float((rises > 0).mean())
@@ -279,6 +353,8 @@ def find_screen(
     cands: list[MarkerCandidate],
     layout: ScreenLayout,
     previous: np.ndarray | None = None,
+    params: DetectorParams = DEFAULT_PARAMS,
+    counters: dict[str, int] | None = None,
 ) -> list[tuple[MarkerCandidate, ...]]:
     """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
@@ -287,105 +363,23 @@ def find_screen(
         cands: Candidates from :func:`find_candidates`.
         layout: Screen layout.
         previous: (4, 2) points of the last accepted screen, to rank candidates near it first.
+        params: Tuning values and caps (``max_short_edges``, ``max_screen_pairs``).
+        counters: Work counts to add to (``edges``, ``edge_pairs``, ``screens``,
+            ``duplicate_checks``).
 
     Returns:
-        Candidates ``(A, B, C, D)``, best first (nearest ``previous``, else largest).
+        Candidates ``(A, B, C, D)``, best first (nearest ``previous``, else largest), distinct.
     """
-    kinds = _pair_kinds(gray, cands, layout)
+    kinds = _pair_kinds(gray, cands, layout, params)
     shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
-    if layout.stripes_long:
-        matchings = _long_short_cycles([p for p, k in kinds.items() if k == layout.stripes_long], shorts)
-    else:
-        matchings = _facing_short_edges(cands, shorts)
-    return _rank_quads(cands, matchings, shorts, previous)
-
-
-def _long_short_cycles(
-    longs: list[tuple[int, int]], shorts: set[tuple[int, int]]
-) -> set[tuple[tuple[int, int], tuple[int, int]]]:
-    """Pairs of opposite long edges that close a long-short-long-short cycle."""
-    # a screen is a 4-cycle of long, short, long, short edges: walk those, not all long pairs
-    long_to: dict[int, set[int]] = {}
-    short_to: dict[int, set[int]] = {}
-    for table, pairs in ((long_to, longs), (short_to, shorts)):
-        for i, j in pairs:
-            table.setdefault(i, set()).add(j)
-            table.setdefault(j, set()).add(i)
-    # each pair of opposite long edges once, as sorted (low, high) index pairs
-    matchings: set[tuple[tuple[int, int], tuple[int, int]]] = set()
-    for i, j in longs:
-        for k in short_to.get(i, ()):
-            for m in long_to.get(k, set()) & short_to.get(j, set()):
-                if len({i, j, k, m}) == 4:
-                    first, second = sorted(((i, j), (min(k, m), max(k, m))))
-                    matchings.add((first, second))
-    return matchings
-
-
-def _facing_short_edges(
-    cands: list[MarkerCandidate], shorts: set[tuple[int, int]]
-) -> set[tuple[tuple[int, int], tuple[int, int]]]:
-    """Pairs of short edges that can be a screen's left and right sides (no long stripes).
-
-    The two edges must be of similar length and direction, at a plausible distance apart for
-    a screen seen at up to about 70 degrees, with markers of similar size.
-    """
-    edges = sorted(shorts, key=lambda p: -(cands[p[0]].size + cands[p[1]].size))[:_MAX_SHORT_EDGES]
-    centres = np.array([c.centre for c in cands])
+    centres = np.array([c.centre for c in cands]).reshape(-1, 2)
     sizes = np.array([c.size for c in cands])
-    found: set[tuple[tuple[int, int], tuple[int, int]]] = set()
-    for n, (i, j) in enumerate(edges):
-        u = centres[j] - centres[i]
-        lu = float(np.hypot(*u))
-        for k, m in edges[n + 1 :]:
-            if len({i, j, k, m}) < 4:
-                continue
-            w = centres[m] - centres[k]
-            lw = float(np.hypot(*w))
-            if not 1 / _EDGE_RATIO < lw / lu < _EDGE_RATIO:
-                continue
-            if abs(float(u @ w)) < _EDGE_COS * lu * lw:  # directions differ too much
-                continue
-            gap = float(np.hypot(*(0.5 * (centres[k] + centres[m] - centres[i] - centres[j]))))
-            if not _EDGE_GAP[0] < gap / (0.5 * (lu + lw)) < _EDGE_GAP[1]:
-                continue
-            s = sizes[[i, j, k, m]]
-            if s.max() > _EDGE_RATIO * s.min():
-                continue
-            first, second = sorted(((i, j), (k, m)))
-            found.add((first, second))
-    return found
-
-
-def _rank_quads(
-    cands: list[MarkerCandidate],
-    matchings: set[tuple[tuple[int, int], tuple[int, int]]],
-    shorts: set[tuple[int, int]],
-    previous: np.ndarray | None,
-) -> list[tuple[MarkerCandidate, ...]]:
-    """Convex quadruples A, B, C, D whose A-C and B-D are short edges, best first, distinct."""
-    quads: list[tuple[MarkerCandidate, ...]] = []
-    for first, second in sorted(matchings):
-        idx = [*first, *second]
-        order = _order_quad(np.array([cands[n].centre for n in idx]))
-        if order is None:
-            continue
-        a, b, c, d = (idx[n] for n in order)
-        if tuple(sorted((a, c))) in shorts and tuple(sorted((b, d))) in shorts:
-            quads.append((cands[a], cands[b], cands[c], cands[d]))
-
-    def centres(q: tuple[MarkerCandidate, ...]) -> np.ndarray:
-        return np.array([c.centre for c in q])
-
-    if previous is not None:
-        quads.sort(key=lambda q: float(np.abs(centres(q) - previous).sum()))
+    work: dict[str, int] = counters if counters is not None else {}
+    work["edges"] = work.get("edges", 0) + len(kinds)
+    if layout.stripes_long:
+        longs = [p for p, k in kinds.items() if k == layout.stripes_long]
+        matchings = long_short_cycles(longs, shorts, params.max_screen_pairs)
     else:
-        quads.sort(key=lambda q: -float(cv2.contourArea(centres(q)[[0, 1, 3, 2]].astype(np.float32))))
-    # one marker can give two nested candidates, so one screen can give several quadruples:
-    # keep the first of each, so that a second screen is not crowded out of the short list
-    distinct: list[tuple[MarkerCandidate, ...]] = []
-    for q in quads:
-        pts = centres(q)
-        if all(np.abs(pts - centres(d)).max() > 0.25 * min(x.size for x in d) for d in distinct):
-            distinct.append(q)
-    return distinct
+        matchings = facing_short_edges(centres, sizes, shorts, params, work)
+    quads = rank_quads(centres, sizes, matchings, shorts, previous, params, work)
+    return [tuple(cands[n] for n in q) for q in quads]

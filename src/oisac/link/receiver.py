@@ -3,13 +3,22 @@
 Stateful like a video decoder: after a screen is found, the next frame is searched first in a
 window around the last position (cheaper, and a look-alike elsewhere cannot take over), and
 the whole image only when that fails.
+
+Every screen whose packet decodes (authenticates, with a key) is a :class:`Sighting`. With a
+key, every screen of an image is verified against the verifier's state from before the image,
+so a second authenticated screen in view (a relay re-showing the leader's frames) is reported,
+not taken for a replay; a cold search decodes every screen found up to the per-image budget,
+and while tracking the whole image is audited every ``audit_every`` frames. The primary result
+is the sighting with the newest counter. All tuning values and work caps are in
+:class:`~oisac.link.params.DetectorParams`; ``RxResult.counters`` says how much work an image
+took.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
@@ -22,28 +31,45 @@ from oisac.link.copies import CopyDecoder
 from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
 from oisac.link.markers import MarkerCandidate, find_candidates, find_screen, stripe_score
+from oisac.link.memory import FailedScreens, rotate
 from oisac.link.modulation import FftModem
 from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import diagonal_centres, refine_rings, sample
 from oisac.sensing.camera import CameraIntrinsics
 
-__all__ = ["Receiver", "RxResult", "RxStatus"]
+__all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 
 RxStatus = Literal["ok", "no_markers", "bad_packet"]
 
-_MIN_STRIPE_SCORE = 0.9
-_MAX_QUADS = 12  # quadruples checked per search; the stripe check is cheap, look-alikes many
-# with a key, screens whose packet is put to the MAC check per image: each is a forgery chance
-MAX_KEYED_SCREENS = 4
-# with a key, copy decodings (combined or single copies, each up to 3 Reed-Solomon tries and
-# 2 counters at the MAC check) per image: the per-image forgery bound is this many times one's
-MAX_KEYED_DECODES = 4
+#: Screens per image whose packet is decoded (with a key: put to the MAC check).
+MAX_KEYED_SCREENS = DEFAULT_PARAMS.max_screens
+#: With a key, copy decodings (combined or single copies, each up to 3 Reed-Solomon tries and
+#: 2 counters at the MAC check) per image: the per-image forgery bound is this many times one's.
+MAX_KEYED_DECODES = DEFAULT_PARAMS.max_keyed_decodes
 # profile extent of the ring fits that follow the first, modules either side of the ring's
 # centre line: the ring and the middle of its dark neighbours (a narrower window sees no dark
 # when blur or a blooming white spreads the ring)
 _SETTLE_RANGE = (-1.0, 1.0)
 _SETTLED = 0.1  # ring fits are settled when no corner moves by more than this, in modules
 _SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """One screen whose packet decoded (authenticated, with a key) in an image.
+
+    Attributes:
+        points: (4, 2) marker centres A, B, C, D, raw image pixels.
+        packet: The decoded packet.
+        counter: The full authenticated counter with a key, None without.
+        tracked: Found in the tracking window.
+    """
+
+    points: np.ndarray  # (4, 2) marker centres A, B, C, D, raw image pixels
+    packet: Packet
+    counter: int | None  # the full authenticated counter with a key, None without
+    tracked: bool  # found in the tracking window
 
 
 @dataclass(frozen=True)
@@ -60,6 +86,13 @@ class RxResult:
             ``decode``, ``total``).
         tracked: The screen was found in the tracking window.
         contrast: White-black spread of the data cells in grey levels (0 if not decoded).
+        sightings: Every screen of the image whose packet decoded, the primary one (this
+            result's ``points`` and ``packet``: with a key, the newest counter) first.
+        counters: Work done on the image: ``contours``, ``nests`` (contours examined one by
+            one), ``candidates``, ``edges``, ``edge_pairs``, ``screens`` (assembled),
+            ``duplicate_checks``, ``quads`` (stripe-checked), ``refines``, ``decoded``
+            (screens decoded), ``copy_decodes`` (decodings of copies), ``audit`` (1 if the
+            whole image was audited while tracking).
     """
 
     status: RxStatus
@@ -69,6 +102,8 @@ class RxResult:
     timings: dict[str, float] = field(default_factory=dict)
     tracked: bool = False
     contrast: float = 0.0
+    sightings: tuple[Sighting, ...] = ()
+    counters: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -83,18 +118,35 @@ class _Found:
 
 
 def _nearest_quad(
-    cands: list[MarkerCandidate], last: np.ndarray, last_size: float
+    cands: list[MarkerCandidate], last: np.ndarray, last_size: float, params: DetectorParams
 ) -> tuple[MarkerCandidate, ...] | None:
     """The candidate nearest each last point, if every one is near and of a similar size."""
     quad = []
+    lo, hi = params.track_size_ratio
     for p in last:
         best = min(cands, key=lambda c: float(np.hypot(*(c.centre - p))))
-        if np.hypot(*(best.centre - p)) > 1.5 * last_size or not 0.5 < best.size / last_size < 2:
+        if (
+            np.hypot(*(best.centre - p)) > params.track_reach * last_size
+            or not lo < best.size / last_size < hi
+        ):
             return None
         quad.append(best)
     if len({id(c) for c in quad}) < 4:
         return None
     return tuple(quad)
+
+
+@dataclass
+class _Image:
+    """Book-keeping of one image's search: what was decoded, what is left, how much work."""
+
+    budget: list[int]  # copy decodings left (one-element list, decremented by the copies)
+    counters: dict[str, int]
+    tried: list[np.ndarray] = field(default_factory=list)  # points of the screens decoded
+    audit: bool = False  # keyed and tracking: search the whole image too
+    full: bool = False  # the whole image was searched
+    decoded: bool = False  # a packet was accepted
+    found: list[tuple[_Found, RxResult, int | None]] = field(default_factory=list)
 
 
 class Receiver:
@@ -107,11 +159,12 @@ class Receiver:
         intrinsics: Camera model; when given, images must match its size and lens distortion
             is undone. None accepts any image size and assumes no distortion.
         key: Shared key (default mode): then only authenticated packets whose counter is
-            newer than the last accepted one are accepted.
+            newer than the last accepted one (before the image) are accepted.
         clock: With a key, for a leader sending clock counters: this robot's clock, seconds
             (e.g. ``time.time``), synchronised with the leader's (see
             :class:`~oisac.link.auth.FreshnessVerifier`).
         max_lead: With ``clock``: how far the leader's clock may be ahead of this one, s.
+        params: Tuning values, work caps and per-image budgets.
     """
 
     def __init__(
@@ -123,10 +176,14 @@ class Receiver:
         key: LinkKey | None = None,
         clock: Callable[[], float] | None = None,
         max_lead: float = 0.5,
+        params: DetectorParams | None = None,
     ) -> None:
         self.mode = Mode.parse(mode)
         if key is not None and self.mode is not Mode.DEFAULT:
             raise InputError("authenticated packets need the default mode")
+        if params is not None and not isinstance(params, DetectorParams):
+            raise InputError(f"params must be DetectorParams, got {type(params).__name__}")
+        self.params = params or DEFAULT_PARAMS
         self.verifier = None if key is None else FreshnessVerifier(key, clock=clock, max_lead=max_lead)
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
@@ -138,6 +195,10 @@ class Receiver:
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
+        self._frame = 0  # images received
+        self._since_full = 0  # images since the whole image was last searched
+        self._failed = FailedScreens(self.params.failed_memory)
+        self._track_fails = 0  # images in a row whose tracked screen did not decode
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -165,19 +226,21 @@ class Receiver:
         return None
 
     def receive(self, image: object) -> RxResult:
-        """Find the screen in ``image`` and decode its packet.
+        """Find the screens in ``image`` and decode their packets.
 
         Args:
             image: (H, W) grey or (H, W, 3) BGR camera image (see :class:`~oisac.link.images.GrayFrame`).
 
         Returns:
-            The result; ``points`` are set whenever the four markers were found.
+            The result for the primary screen (``points`` are set whenever four markers were
+            found), with every decoded screen in ``sightings``.
 
         Raises:
-            InputError: The image is not a usable array, or does not match the intrinsics.
+            InputError: The image is not a usable array, is over the pixel limit, or does not
+                match the intrinsics.
         """
         t0 = time.perf_counter()
-        frame = GrayFrame(image)
+        frame = GrayFrame(image, self.params.max_image_pixels)
         if self.intrinsics is not None and frame.shape != (
             self.intrinsics.height,
             self.intrinsics.width,
@@ -187,48 +250,100 @@ class Receiver:
                 f"{self.intrinsics.width}x{self.intrinsics.height}"
             )
         timings = {"gray": time.perf_counter() - t0}
-        first: tuple[_Found, RxResult] | None = None
-        tried: list[np.ndarray] = []  # points of the screens decoded in this image
-        budget = [MAX_KEYED_DECODES if self.verifier is not None else 1 << 30]
-        for found, gray in self._screens(frame, timings, tried):
-            tried.append(found.points)
-            result = self._decode(gray, found.points, found.homography, timings, found.tracked, budget)
-            if first is None:
-                first = (found, result)
-            # a look-alike screen (a quadruple across two screens, one without the key or
-            # with another) must not take over: keep looking for the screen whose packet
-            # decodes (authenticates, with a key)
-            if result.packet is not None:
-                first = (found, result)
-                break
-            if len(tried) >= MAX_KEYED_SCREENS or budget[0] <= 0:
-                break
-        if first is None:
-            self._last = self._rings = None
-            timings["total"] = time.perf_counter() - t0
-            return RxResult("no_markers", None, None, "markers not found", timings)
-        found, result = first
-        self._last, self._rings, self._last_size = found.points, found.rings, found.size
+        keyed = self.verifier is not None
+        budget = self.params.max_keyed_decodes if keyed else 1 << 30
+        tracking = self._rings is not None or self._last is not None
+        state = _Image(
+            [budget], {}, audit=keyed and tracking and self._since_full + 1 >= self.params.audit_every
+        )
+        self._frame += 1
+        self._failed.forget(self._frame)
+        if self.verifier is not None:
+            self.verifier.begin_image()
+        try:
+            self._search_image(frame, timings, state)
+        finally:
+            if self.verifier is not None:
+                self.verifier.end_image()
+        state.counters["audit"] = int(state.audit)
+        state.counters["copy_decodes"] = budget - state.budget[0]
+        self._since_full = 0 if state.full else self._since_full + 1
+        result = self._conclude(state, timings)
         timings["total"] = time.perf_counter() - t0
         return result
 
+    def _search_image(self, frame: GrayFrame, timings: dict[str, float], state: _Image) -> None:
+        """Decode the screens of the image, most likely first, until a stop rule holds."""
+        p = self.params
+        for found, gray in self._screens(frame, timings, state):
+            state.tried.append(found.points)
+            state.counters["decoded"] = state.counters.get("decoded", 0) + 1
+            before = self._copies.last_cells
+            result = self._decode(gray, found.points, found.homography, timings, found.tracked, state.budget)
+            counter = None
+            if result.packet is not None and self.verifier is not None:
+                counter = self.verifier.pending[-1]
+            state.found.append((found, result, counter))
+            state.decoded |= result.packet is not None
+            if result.packet is None:
+                self._failed.add(found.points, found.size, self._frame)
+                self._copies.last_cells = before
+            elif self.verifier is None or (found.tracked and not state.audit):
+                # without a key, the first decoded screen; with one, the tracked screen
+                # unless this image is an audit
+                break
+            if len(state.tried) >= p.max_screens or state.budget[0] <= 0:
+                break
+
+    def _conclude(self, state: _Image, timings: dict[str, float]) -> RxResult:
+        """The primary result from the screens decoded, and the tracking state it leaves."""
+        if not state.found:
+            self._last = self._rings = None
+            return RxResult("no_markers", None, None, "markers not found", timings, counters=state.counters)
+        good = [(n, f) for n, f in enumerate(state.found) if f[1].packet is not None]
+        if good:
+            # the newest counter; ties: the tracked one, else the first found
+            def rank(item: tuple[int, tuple[_Found, RxResult, int | None]]) -> tuple[int, int, int]:
+                n, (found, _, counter) = item
+                return (-1 if counter is None else counter, int(found.tracked), -n)
+
+            primary = max(good, key=rank)[1]
+            others = [f for _, f in good if f is not primary]
+            sightings = tuple(
+                Sighting(f.points, r.packet, c, f.tracked)
+                for f, r, c in (primary, *others)
+                if r.packet is not None
+            )
+        else:
+            primary, sightings = state.found[0], ()
+        found, result, _ = primary
+        self._last, self._rings, self._last_size = found.points, found.rings, found.size
+        self._track_fails = 0 if result.packet is not None else self._track_fails + 1
+        return replace(result, timings=timings, sightings=sightings, counters=state.counters)
+
     def _screens(
-        self, frame: GrayFrame, timings: dict[str, float], tried: list[np.ndarray]
+        self, frame: GrayFrame, timings: dict[str, float], state: _Image
     ) -> Iterator[tuple[_Found, np.ndarray]]:
         """Screens in the image, most likely first: last frame's, then near it, then anywhere.
 
         Each comes with the grey image it was found in: while last frame's rings are re-fitted
         in place, only the window around them is turned grey. Without a key, no new stage
         (contour pass) starts once a screen was decoded, whether or not its packet was good:
-        the other quadruples of the stage are still tried, at little cost.
+        the other quadruples of the stage are still tried, at little cost. With a key, the
+        stages go on (the caller stops at a tracked authenticated screen unless auditing).
         """
 
         def more() -> bool:
-            return self.verifier is not None or not tried
+            if self.verifier is not None or not state.tried:
+                return True
+            # a tracked look-alike that keeps failing must not hold the search forever
+            stuck = self._track_fails >= self.params.retrack_after
+            return stuck and len(state.tried) < self.params.max_screens and not state.decoded
 
         if self._rings is not None:
             t = time.perf_counter()
-            lo, hi = self._rings.reshape(-1, 2).min(axis=0), self._rings.reshape(-1, 2).max(axis=0)
+            rings = self._rings.reshape(-1, 2)
+            lo, hi = rings.min(axis=0), rings.max(axis=0)
             module = float(np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2).max())
             margin = 2.5 * module / self.layout.marker_modules + 4  # ring fits and quiet-zone checks
             window = frame.window(
@@ -244,9 +359,10 @@ class Receiver:
         gray = frame.full()
         timings["gray"] += time.perf_counter() - t
         if self._last is not None:
-            for found in self._search(gray, self._window(self._last, gray.shape), timings, tried, more):
+            for found in self._search(gray, self._window(self._last, gray.shape), timings, state, more):
                 yield found, gray
-        for found in self._search(gray, None, timings, tried, more):
+        state.full = True
+        for found in self._search(gray, None, timings, state, more):
             yield found, gray
 
     def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
@@ -264,15 +380,20 @@ class Receiver:
         gray: np.ndarray,
         window: tuple[int, int, int, int] | None,
         timings: dict[str, float],
-        tried: list[np.ndarray],
+        state: _Image,
         more: Callable[[], bool],
     ) -> Iterator[_Found]:
         """Screens in the tracking window, or in the whole image if None, while ``more()``."""
+        p = self.params
         if window is None:
             x0, y0, roi = 0, 0, gray
             # a window several markers wide suits near screens; far ones need a small one,
             # or their one-module rings blur into the mean and vanish
-            blocks = [max(15, (gray.shape[1] // 20) | 1), max(7, (gray.shape[1] // 80) | 1)]
+            width = gray.shape[1]
+            blocks = [
+                max(15, (width // p.block_fraction_near) | 1),
+                max(7, (width // p.block_fraction_far) | 1),
+            ]
         else:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
@@ -283,60 +404,93 @@ class Receiver:
             if not more():
                 return
             t = time.perf_counter()
-            cands = find_candidates(roi, block, (x0, y0))
+            cands = find_candidates(roi, block, (x0, y0), p, self._frame, state.counters)
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             t = time.perf_counter()
-            for found in self._match(gray, cands, window is not None, tried):
+            for found in self._match(gray, cands, window is not None, state):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
 
     def _match(
-        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, tried: list[np.ndarray]
+        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, state: _Image
     ) -> Iterator[_Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
-        Screens at the points in ``tried`` (already decoded in this image) are skipped.
+        Screens at the points in ``state.tried`` (already decoded in this image) are skipped.
+        Screens that failed in recent frames go after the others, and beyond ``max_quads``
+        the lower-ranked ones rotate from frame to frame.
         """
         if len(cands) < 4:
             return
+        p = self.params
         if tracking and self._last is not None:
-            near = _nearest_quad(cands, self._last, self._last_size)
+            near = _nearest_quad(cands, self._last, self._last_size, p)
             quads = [near] if near is not None else []
         else:
-            quads = find_screen(gray, cands, self.layout, self._last)
-        checked: list[tuple[float, tuple[MarkerCandidate, ...], np.ndarray, float]] = []
+            quads = find_screen(gray, cands, self.layout, self._last, p, state.counters)
+            quads = self._fresh_first(quads)
+        checked: list[tuple[tuple[int, float], tuple[MarkerCandidate, ...], np.ndarray, float]] = []
         by_data = self.mode is Mode.DEFAULT and not self.layout.stripes_long and len(quads) > 1
-        for quad in quads[:_MAX_QUADS]:
+        for quad in rotate(quads, p.max_stripe_checks, self._frame):
+            if len(checked) >= p.max_quads:
+                break
             coarse = np.array([c.centre for c in quad])
             # the stages can find one screen again: checking it twice tells nothing new
             size = float(np.mean([c.size for c in quad]))
-            if any(np.abs(coarse - p).max() < 0.25 * size for p in tried):
+            if any(np.abs(coarse - t).max() < p.duplicate_tolerance * size for t in state.tried):
                 continue
+            state.counters["quads"] = state.counters.get("quads", 0) + 1
             hom = self._homography(coarse)
-            if stripe_score(gray, hom, self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+            if stripe_score(gray, hom, self.layout, self._warp(), p) < p.min_stripe_score:
                 continue
             # without long-edge stripes, the sides of two neighbouring screens also make a
-            # quadruple, whose inside is the gap between them: real data is black and white
-            rank = self._data_spread(gray, hom) if by_data else 0.0
+            # quadruple, whose inside is the gap between them: real data is black and white,
+            # in cells of one level each, and its copies alike
+            rank = self._data_rank(gray, hom) if by_data else (0, 0.0)
             checked.append((rank, quad, coarse, size))
         if by_data:
-            checked.sort(key=lambda item: -item[0])
+            checked.sort(key=lambda item: (-item[0][0], -item[0][1]))
         for _, quad, coarse, size in checked:
             points, rings = coarse, None
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
+                state.counters["refines"] = state.counters.get("refines", 0) + 1
                 rings = self._refine(gray, outer, (-1.25, 0.5))
                 if rings is not None:
                     points = diagonal_centres(rings)
             yield _Found(points, self._homography(points), rings, size, tracked=tracking)
 
-    def _data_spread(self, gray: np.ndarray, homography: np.ndarray) -> float:
-        """White-black spread of the data cells' centres, grey levels (half the cells are white)."""
-        values = np.sort(self._cell_means(gray, homography, self._cell_centres))
+    def _fresh_first(self, quads: list[tuple[MarkerCandidate, ...]]) -> list[tuple[MarkerCandidate, ...]]:
+        """The quadruples in rank order, those near a recent failure after the others."""
+        if len(quads) < 2:
+            return quads
+        centres = np.array([[c.centre for c in q] for q in quads]).mean(axis=1)
+        sizes = np.array([np.mean([c.size for c in q]) for q in quads])
+        return [quads[n] for n in self._failed.order(centres, sizes)]
+
+    def _data_rank(self, gray: np.ndarray, homography: np.ndarray) -> tuple[int, float]:
+        """How much the data area looks like data: (copies alike, spread times cell uniformity).
+
+        Spread: white-black spread of the cells' means (half the cells are white). Uniformity:
+        the share of the sub-samples' variance that lies between cells (a real cell is one
+        level; the gap between two screens, or a tiled wall, is not cut into such cells).
+        """
+        sub = self._cell_means(gray, homography, self._sample_screen).reshape(-1, 9)
+        means = sub.mean(axis=1)
+        values = np.sort(means)
         half = values.size // 2
-        return float(values[half:].mean() - values[:half].mean())
+        spread = float(values[half:].mean() - values[:half].mean())
+        total = float(sub.var())
+        uniform = float(means.var()) / total if total > 0 else 0.0
+        alike = 0
+        copies = self.layout.copies
+        if copies > 1:
+            cells = (means > 0.5 * (values[half:].mean() + values[:half].mean())).reshape(copies, -1)
+            agree = float((cells == cells[0]).all(axis=0).mean())
+            alike = int(agree >= self.params.min_copy_agreement)
+        return alike, spread * uniform
 
     def _cell_means(self, gray: np.ndarray, homography: np.ndarray, screen_pts: np.ndarray) -> np.ndarray:
         """Grey values at screen points, through the homography (and the lens), as float64."""
@@ -380,11 +534,11 @@ class Receiver:
             # the markers must keep their shape; a jump or a collapse means we lost them
             old = np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2)
             new = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2)
-            if np.abs(new / old - 1).max() > 0.25:
+            if np.abs(new / old - 1).max() > self.params.follow_shape_change:
                 return None
             points = diagonal_centres(rings)
             h = self._homography(points)
-            if stripe_score(gray, h, self.layout, self._warp()) < _MIN_STRIPE_SCORE:
+            if stripe_score(gray, h, self.layout, self._warp(), self.params) < self.params.min_stripe_score:
                 return None
             return _Found(points, h, rings, self._last_size, tracked=True)
         finally:

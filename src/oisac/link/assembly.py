@@ -1,0 +1,150 @@
+"""Screen assembly: marker candidates and the edges between them, to ordered screens A, B, C, D.
+
+Works on arrays of candidate centres and sizes (see :mod:`oisac.link.markers`). Everything a
+cluttered image can multiply is capped by :class:`~oisac.link.params.DetectorParams` and done
+in numpy: the edge pairs, the corner ordering, the ranking, and the duplicate removal, which
+sorts screens by the markers they are made of (n log n) instead of comparing every pair.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from oisac.link.params import DetectorParams
+
+__all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "rank_quads"]
+
+
+def long_short_cycles(longs: list[tuple[int, int]], shorts: set[tuple[int, int]], cap: int) -> np.ndarray:
+    """Pairs of opposite long edges that close a long-short-long-short cycle, (M, 4) indices.
+
+    Each row is ``(i, j, k, m)``: the long edges ``(i, j)`` and ``(k, m)``; at most ``cap`` rows.
+    """
+    # a screen is a 4-cycle of long, short, long, short edges: walk those, not all long pairs
+    long_to: dict[int, set[int]] = {}
+    short_to: dict[int, set[int]] = {}
+    for table, pairs in ((long_to, longs), (short_to, shorts)):
+        for i, j in pairs:
+            table.setdefault(i, set()).add(j)
+            table.setdefault(j, set()).add(i)
+    matchings: set[tuple[int, int, int, int]] = set()
+    for i, j in sorted(longs):
+        for k in sorted(short_to.get(i, ())):
+            for m in sorted(long_to.get(k, set()) & short_to.get(j, set())):
+                if len({i, j, k, m}) == 4:
+                    first, second = sorted(((i, j), (min(k, m), max(k, m))))
+                    matchings.add((*first, *second))
+                    if len(matchings) >= cap:
+                        return np.array(sorted(matchings), dtype=np.intp).reshape(-1, 4)
+    return np.array(sorted(matchings), dtype=np.intp).reshape(-1, 4)
+
+
+def facing_short_edges(
+    centres: np.ndarray,
+    sizes: np.ndarray,
+    shorts: set[tuple[int, int]],
+    params: DetectorParams,
+    counters: dict[str, int],
+) -> np.ndarray:
+    """Pairs of short edges that can be a screen's left and right sides, (M, 4) indices.
+
+    The two edges must be of similar length and direction, at a plausible distance apart for
+    a screen seen at up to about 70 degrees, with markers of similar size. Only the
+    ``params.max_short_edges`` largest edges are paired, all pairs at once.
+    """
+    edges = np.array(sorted(shorts, key=lambda p: (-(sizes[p[0]] + sizes[p[1]]), p)), dtype=np.intp)
+    edges = edges.reshape(-1, 2)[: params.max_short_edges]
+    n = len(edges)
+    counters["edge_pairs"] = counters.get("edge_pairs", 0) + n * (n - 1) // 2
+    if n < 2:
+        return np.zeros((0, 4), dtype=np.intp)
+    a, b = np.triu_indices(n, 1)
+    i, j, k, m = edges[a, 0], edges[a, 1], edges[b, 0], edges[b, 1]
+    u, w = centres[j] - centres[i], centres[m] - centres[k]
+    lu, lw = np.hypot(*u.T), np.hypot(*w.T)
+    r = params.edge_ratio
+    ok = (i != k) & (i != m) & (j != k) & (j != m)
+    ok &= (lw > lu / r) & (lw < lu * r)
+    ok &= np.abs((u * w).sum(axis=1)) >= params.edge_cos * lu * lw  # directions alike
+    gap = np.hypot(*(0.5 * (centres[k] + centres[m] - centres[i] - centres[j])).T) / (0.5 * (lu + lw))
+    ok &= (params.edge_gap[0] < gap) & (gap < params.edge_gap[1])
+    s = np.stack([sizes[i], sizes[j], sizes[k], sizes[m]], axis=1)
+    ok &= s.max(axis=1) <= r * s.min(axis=1)
+    out = np.stack([i, j, k, m], axis=1)[ok][: params.max_screen_pairs]
+    return np.asarray(out, dtype=np.intp)
+
+
+def marker_ids(centres: np.ndarray, sizes: np.ndarray, tolerance: float) -> np.ndarray:
+    """One id per marker: candidates closer than ``tolerance`` of the smaller size share it.
+
+    One marker can give two nested candidates; screens made of the same markers are one.
+    Each candidate takes the id of the first candidate it is near (candidates come largest
+    first, so the id is the marker's outermost candidate).
+    """
+    n = len(centres)
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    diff = np.abs(centres[:, None, :] - centres[None, :, :]).max(axis=2)
+    near = diff < tolerance * np.minimum(sizes[:, None], sizes[None, :])
+    return np.asarray(np.argmax(near, axis=1), dtype=np.intp)  # the diagonal is always near
+
+
+def rank_quads(
+    centres: np.ndarray,
+    sizes: np.ndarray,
+    matchings: np.ndarray,
+    shorts: set[tuple[int, int]],
+    previous: np.ndarray | None,
+    params: DetectorParams,
+    counters: dict[str, int],
+) -> list[tuple[int, int, int, int]]:
+    """Convex quadruples A, B, C, D whose A-C and B-D are short edges, best first, distinct.
+
+    Best is nearest ``previous`` if given, else largest. Screens made of the same markers
+    (:func:`marker_ids`) are one: the best of them is kept, found by sorting, not by pairs.
+    """
+    if len(matchings) == 0:
+        return []
+    pts = centres[matchings]  # (M, 4, 2)
+    order = _order_quads(pts)
+    ok = order[:, 0] >= 0
+    quads = np.take_along_axis(matchings, np.maximum(order, 0), axis=1)[ok]
+    n = len(centres)
+    short_keys = np.array([min(p) * n + max(p) for p in shorts], dtype=np.intp)
+    ac = np.minimum(quads[:, 0], quads[:, 2]) * n + np.maximum(quads[:, 0], quads[:, 2])
+    bd = np.minimum(quads[:, 1], quads[:, 3]) * n + np.maximum(quads[:, 1], quads[:, 3])
+    quads = quads[np.isin(ac, short_keys) & np.isin(bd, short_keys)]
+    counters["screens"] = counters.get("screens", 0) + len(quads)
+    if len(quads) == 0:
+        return []
+    q = centres[quads]
+    if previous is not None:
+        score = np.abs(q - previous[None]).sum(axis=(1, 2))
+    else:
+        ring = q[:, [0, 1, 3, 2]]
+        x, y = ring[..., 0], ring[..., 1]
+        score = -0.5 * np.abs((x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1))
+    rank = np.lexsort((*quads.T[::-1], score))  # ties: by indices, for a stable order
+    quads = quads[rank]
+    ids = marker_ids(centres, sizes, params.duplicate_tolerance)[quads]
+    _, first = np.unique(ids, axis=0, return_index=True)
+    counters["duplicate_checks"] = counters.get("duplicate_checks", 0) + len(quads)
+    keep = np.sort(first)
+    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in quads[keep]]
+
+
+def _order_quads(pts: np.ndarray) -> np.ndarray:
+    """(M, 4) positions of A (top-left), B (top-right), C, D in each row of (M, 4, 2) points.
+
+    Rows whose points are not a strictly convex quadrilateral in that order get -1.
+    """
+    by_y = np.argsort(pts[..., 1], axis=1, kind="stable")
+    xs = np.take_along_axis(pts[..., 0], by_y, axis=1)
+    top = np.where((xs[:, 1] < xs[:, 0])[:, None], by_y[:, [1, 0]], by_y[:, [0, 1]])
+    bottom = np.where((xs[:, 3] < xs[:, 2])[:, None], by_y[:, [3, 2]], by_y[:, [2, 3]])
+    order = np.concatenate([top, bottom], axis=1)
+    ring = np.take_along_axis(pts, order[:, [0, 1, 3, 2], None], axis=1)
+    d = np.roll(ring, -1, axis=1) - ring  # side vectors
+    cross = d[..., 0] * np.roll(d[..., 1], -1, axis=1) - d[..., 1] * np.roll(d[..., 0], -1, axis=1)
+    convex = ((cross > 0).all(axis=1)) | ((cross < 0).all(axis=1))
+    return np.where(convex[:, None], order, -1)

@@ -1,0 +1,145 @@
+"""Every tuning value of the marker search and the receiver, in one place.
+
+As OpenCV's ``aruco::DetectorParameters`` does for its detector: one frozen dataclass whose
+defaults are what the receiver uses, each field documented. The work caps bound what one image
+can cost, whatever it shows (tiled look-alikes, nests of squares, posters): they are what keep
+a crafted frame within a small multiple of a normal frame's decode time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from oisac.errors import InputError
+from oisac.link.images import MAX_IMAGE_PIXELS
+
+__all__ = ["DEFAULT_PARAMS", "DetectorParams"]
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Tuning values of the marker search, the screen assembly and the receiver's budgets."""
+
+    # --- input ---
+    max_image_pixels: int = MAX_IMAGE_PIXELS
+    """Most pixels (width x height) of an image; larger ones are refused before conversion."""
+
+    # --- binarisation ---
+    threshold_offset: int = -8
+    """A pixel is white if it is this much above the mean of its window, grey levels (negative)."""
+    saturated: int = 250
+    """Grey level at and above which a pixel counts as white whatever its surround."""
+    block_fraction_near: int = 20
+    """Cold search, first pass: the threshold window is the image width over this (near screens)."""
+    block_fraction_far: int = 80
+    """Cold search, second pass: the image width over this (far screens, one-module rings)."""
+    speckle_window: int = 9
+    """Window of the speckle test, pixels."""
+    speckle_density: float = 0.15
+    """Fraction of corner pixels in the window above which the binary image is noise, blanked."""
+
+    # --- marker candidates ---
+    hole_ratio: tuple[float, float] = (0.12, 0.8)
+    """Area of the hole over the outer contour (the layout's is (4/6)^2; blur moves it a lot)."""
+    core_ratio: tuple[float, float] = (0.02, 0.45)
+    """Area of the core over the outer contour (the layout's is (2/6)^2)."""
+    min_area_px: float = 20.0
+    """Least area of a candidate's outer contour, pixels."""
+    min_convexity: float = 0.8
+    """Least area of the outer contour over its convex hull's."""
+    quad_epsilon: float = 0.08
+    """Polygon approximation tolerance of the outer corners, fraction of the hull's perimeter."""
+    max_nests_examined: int = 512
+    """Contours with the right nesting examined one by one per pass (largest first): a cost cap."""
+    max_per_nest: int = 2
+    """Candidates kept per nest of concentric contours (a marker gives up to two)."""
+    nest_centre_tolerance: float = 0.25
+    """Two candidates are one nest when their centres are closer than this many outer sizes."""
+    max_candidates: int = 64
+    """Candidates kept per pass: the largest half, the rest rotated across frames."""
+
+    # --- edges between candidates ---
+    min_pair_gap: float = 1.0
+    """Least centre distance of the two markers of an edge, in marker sizes."""
+    max_pair_gap: float = 10.0
+    """Largest centre distance of the two markers of an edge, in marker sizes."""
+    pair_size_ratio: tuple[float, float] = (0.4, 2.5)
+    """Range of the size ratio of the two markers of an edge."""
+    run_contrast: float = 20.0
+    """Least white-black spread of a centre-to-centre profile to count its runs, grey levels."""
+    run_hysteresis: float = 0.12
+    """Hysteresis band of the run count, fraction of the profile's spread."""
+    template_misses: int = 1
+    """Neighbouring samples of a short edge's template allowed out of order."""
+    template_contrast: float = 15.0
+    """Least white-black spread of the template's samples, grey levels."""
+    max_short_edges: int = 64
+    """Short edges (largest first) paired with each other into screens (no long-edge stripes)."""
+    edge_ratio: float = 2.5
+    """Largest length (and marker size) ratio of a screen's two sides."""
+    edge_cos: float = 0.9
+    """Least |cos| of the angle between a screen's two sides (about 25 degrees)."""
+    edge_gap: tuple[float, float] = (0.6, 4.5)
+    """Distance between the sides' middles over their length (the layout's L1/L2 is 2.3)."""
+
+    # --- screens ---
+    max_screen_pairs: int = 600
+    """Matched edge pairs (candidate screens) kept per pass for ordering and duplicate removal."""
+    duplicate_tolerance: float = 0.25
+    """Two screens are one when no corner differs by more than this many marker sizes."""
+    max_stripe_checks: int = 48
+    """Distinct screens per pass whose stripes are checked (cheap, but look-alikes are many)."""
+    max_quads: int = 12
+    """Screens per pass that passed the stripe check and are ranked by their data area."""
+    min_stripe_score: float = 0.9
+    """Least fraction of stripe and quiet-zone neighbours in the layout's brightness order."""
+    stripe_contrast: float = 15.0
+    """Least white-black spread of the stripe samples, grey levels."""
+    min_copy_agreement: float = 0.75
+    """Fraction of cells alike in the copies from which a screen ranks as consistent."""
+    failed_memory: int = 8
+    """Frames for which a screen that did not decode is tried after the untried ones."""
+    retrack_after: int = 2
+    """Without a key: after this many images in a row whose tracked screen did not decode, the
+    whole image is searched on (up to ``max_screens``) until a screen decodes."""
+
+    # --- per-image budgets ---
+    max_screens: int = 4
+    """Screens per image whose packet is decoded (with a key: put to the MAC check)."""
+    max_keyed_decodes: int = 4
+    """With a key: copy decodings per image (each a forgery chance: the per-image bound)."""
+    audit_every: int = 15
+    """With a key, while tracking: every this many frames the whole image is searched too."""
+
+    # --- tracking ---
+    follow_shape_change: float = 0.25
+    """Largest relative change of a ring side between frames for the re-fit to be kept."""
+    track_reach: float = 1.5
+    """A tracked marker is looked for within this many marker sizes of its last position."""
+    track_size_ratio: tuple[float, float] = (0.5, 2.0)
+    """Range of a tracked marker's size over its last size."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "max_image_pixels",
+            "max_nests_examined",
+            "max_per_nest",
+            "max_candidates",
+            "max_short_edges",
+            "max_screen_pairs",
+            "max_stripe_checks",
+            "max_quads",
+            "retrack_after",
+            "max_screens",
+            "max_keyed_decodes",
+            "audit_every",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"DetectorParams.{name} must be a positive integer, got {value!r}")
+        if self.max_candidates < 4:
+            raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
+
+
+#: The receiver's defaults.
+DEFAULT_PARAMS = DetectorParams()
