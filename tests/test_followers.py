@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from oisac.control.follower import Follower, FollowerConfig, PaperGate
+from oisac.control.follower import Follower, FollowerConfig
+from oisac.control.gate import PaperGate
 from oisac.control.law import VelocityLimits
 from oisac.errors import InputError
 from oisac.experiments import ekf_tuning as et
@@ -115,10 +116,18 @@ def test_braking_trials_start_in_formation_and_brake_at_0p6(fast_trials):
         assert trial is not None
         deficit = max(0.0, 0.6 * (trial.leader_ratio[0] - trial.follower_ratio[0]))
         before = (t > t_brake - 1.0) & (t < t_brake)
-        assert np.abs(log.column("eps_x")[before]).max() < 0.03 + deficit * t_brake
-        # braking shows: x falls below its set-point after the leader brakes
-        assert fm.braking_distance(log) > 0.005
-        assert fm.braking_distance(log) - fm.braking_offset(log) > 0.005
+        # ours also keep the gap their safety filter needs to survive a dead stop at 0.6 m/s
+        # (0.40 m + 0.6 m/s x 0.27 s + 0.6^2 / 2 m = 0.74 m, as measured: a few cm behind 0.75 m)
+        safety = 0.02 if follower != "paper" else 0.0
+        assert np.abs(log.column("eps_x")[before]).max() < 0.03 + safety + deficit * t_brake
+        # braking shows: x falls below its set-point after the leader brakes (ours less: the
+        # safety filter kept the gap a dead stop needs, and the robots never come nearer than
+        # its 0.40 m, less the pose error)
+        least = 0.0 if follower != "paper" else 0.005
+        assert fm.braking_distance(log) > least
+        assert fm.braking_distance(log) - fm.braking_offset(log) > least
+        if follower != "paper":
+            assert log.column("distance").min() > 0.40 - 0.02
     # the EKF got every frame (30 fps), the others the ones their control steps use
     assert len(fast_trials["ekf"].frames) > 2.5 * len(fast_trials["oisac"].frames)
 

@@ -24,142 +24,28 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
 
-from oisac.control.gate import PlausibilityGate
-from oisac.control.law import Gains, VelocityLimits, control_law
+from oisac.control.config import FollowerConfig
+from oisac.control.ekf_runner import EkfRunner
+from oisac.control.freshness import PacketFreshness, StepClock
+from oisac.control.gate import PaperGate, PlausibilityGate
+from oisac.control.law import control_law
+from oisac.control.safety import SafetyFilter, SafetyParams
 from oisac.control.smoother import VelocitySmoother
-from oisac.errors import InputError
-from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings
+from oisac.control.sources import Selected, SourceMonitor
+from oisac.estimation.leader import LeaderEkf
+from oisac.estimation.track import OwnPath, compose
 from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
-from oisac.sensing.pose import estimate_pose
+from oisac.sim.kinematics import wrap_angle
 
-__all__ = ["Follower", "FollowerConfig", "PaperGate"]
-
-KINDS = ("oisac", "paper", "ekf")
-GATES = ("oisac", "paper")
-LINK_MODES = ("default", "paper")
-
-
-@dataclass(frozen=True)
-class FollowerConfig:
-    """How the follower decides.
-
-    Attributes:
-        kind: ``"oisac"`` or ``"paper"`` (received leader velocity) or ``"ekf"``
-            (EKF-estimated). Build a follower with :meth:`for_kind` (or :meth:`paper`) to get
-            the settings that define it.
-        period: Control period, seconds (the paper's 0.1 s).
-        hold_time: Seconds to keep the last pose measurement before commanding a stop.
-        packet_hold_time: Seconds the ``oisac`` follower keeps the last received velocity
-            without a fresh packet (a packet whose sequence number did not advance is not
-            fresh) before commanding a stop.
-        smoother: Apply the acceleration smoother.
-        brake_decel: The smoother's braking limit, m/s^2 (>= the acceleration limit).
-        predict: Carry the received velocity forward over ``link_latency`` plus the command's
-            delay at the leader's transmitted acceleration state.
-        link_latency: Expected age of a packet when its frame is captured, seconds (display
-            pipeline: T_tx plus half a publication period).
-        actuation_delay: From the control step to the base moving, seconds (half a period plus
-            the base's response time).
-        estimator: Pose estimator, ``"planar"`` or ``"paper"``.
-        gate: ``"oisac"`` (:class:`PlausibilityGate`: widens after gaps, slowing always
-            plausible) or ``"paper"`` (:class:`PaperGate`: the paper's fixed bound).
-        link_mode: The screen link's mode, ``"default"`` or ``"paper"`` (both robots use it).
-        authenticated: The link has a key: take the pose only from frames whose packet was
-            accepted, so that a look-alike screen never becomes the pose measurement.
-        gains: Control gains.
-        limits: Velocity and acceleration limits.
-        ekf: Noise settings of the EKF follower.
-    """
-
-    kind: str = "oisac"
-    period: float = 0.1
-    hold_time: float = 0.5
-    packet_hold_time: float = 1.0
-    smoother: bool = True
-    brake_decel: float = 1.0
-    predict: bool = True
-    link_latency: float = 0.085
-    actuation_delay: float = 0.1
-    estimator: str = "planar"
-    gate: str = "oisac"
-    link_mode: str = "default"
-    authenticated: bool = False
-    gains: Gains = field(default_factory=Gains)
-    limits: VelocityLimits = field(default_factory=VelocityLimits)
-    ekf: LeaderEkfSettings = field(default_factory=LeaderEkfSettings)
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise InputError(f"follower must be one of {', '.join(KINDS)}, got {self.kind!r}")
-        if self.gate not in GATES:
-            raise InputError(f"FollowerConfig.gate must be one of {', '.join(GATES)}, got {self.gate!r}")
-        if self.link_mode not in LINK_MODES:
-            raise InputError(
-                f"FollowerConfig.link_mode must be one of {', '.join(LINK_MODES)}, got {self.link_mode!r}"
-            )
-        if self.predict and self.link_mode != "default":
-            raise InputError("FollowerConfig.predict needs the default link mode (the acceleration state)")
-        for name in ("period", "hold_time", "packet_hold_time", "link_latency", "actuation_delay"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"FollowerConfig.{name} must be a non-negative number, got {value!r}")
-        if self.period <= 0:
-            raise InputError("FollowerConfig.period must be positive")
-
-    @classmethod
-    def paper(cls, **common: Any) -> FollowerConfig:
-        """The paper's follower: paper link mode, closed-form pose, symmetric smoother, its gate.
-
-        Args:
-            common: Settings shared by all followers (period, hold_time, smoother, limits,
-                gains, link_latency, actuation_delay, authenticated). The fields that define
-                the paper's follower (kind, link_mode, estimator, brake_decel, predict, gate)
-                cannot be overridden.
-
-        Raises:
-            InputError: ``common`` names a defining field.
-        """
-        fixed = {"kind", "link_mode", "estimator", "brake_decel", "predict", "gate"}
-        clash = sorted(fixed & set(common))
-        if clash:
-            raise InputError(f"the paper follower fixes {', '.join(clash)}")
-        limits = common.get("limits", VelocityLimits())
-        return cls(
-            kind="paper",
-            link_mode="paper",
-            estimator="paper",
-            brake_decel=limits.dv_max,  # symmetric: braking no harder than accelerating
-            predict=False,
-            gate="paper",
-            **common,
-        )
-
-    @classmethod
-    def for_kind(cls, kind: str, **settings: Any) -> FollowerConfig:
-        """The follower named ``kind`` (``oisac``, ``paper`` or ``ekf``).
-
-        Args:
-            kind: Which follower.
-            settings: Further fields. For ``paper`` only the shared ones (see :meth:`paper`);
-                ``oisac`` and ``ekf`` take any field (their defaults are our design).
-
-        Raises:
-            InputError: Unknown kind or a field the kind does not allow.
-        """
-        if kind == "paper":
-            return cls.paper(**settings)
-        if kind not in KINDS:
-            raise InputError(f"follower must be one of {', '.join(KINDS)}, got {kind!r}")
-        return cls(kind=kind, **settings)
+__all__ = ["Follower", "FollowerConfig"]
 
 
 def _extrapolate(u: np.ndarray, state: tuple[int, int], step: np.ndarray) -> np.ndarray:
@@ -170,51 +56,12 @@ def _extrapolate(u: np.ndarray, state: tuple[int, int], step: np.ndarray) -> np.
     return np.asarray(np.where(slowing & crossed, 0.0, out), dtype=np.float64)
 
 
-class PaperGate:
-    """The paper's plausibility gate (Sec. III.C): a fixed bound on the change per period.
-
-    A measurement is accepted when ``|u_i - u_i(last)| <= N a_i dt`` in both components; a
-    rejected or missing one leaves the output at the last accepted value. The first is accepted
-    when within ``v_max`` / ``omega_max``. Unlike :class:`PlausibilityGate` the bound does not
-    widen after a gap, and a slowing leader is gated like any other change.
-
-    Args:
-        n: The paper's N.
-        accel: ``[v_dot_des, omega_dot_des]`` (m/s^2, rad/s^2).
-        dt: Period between measurements, seconds.
-        limits: Bounds for the first measurement.
-    """
-
-    def __init__(self, n: int, accel: npt.ArrayLike, dt: float, limits: VelocityLimits) -> None:
-        self._bound = n * np.asarray(accel, dtype=np.float64) * dt
-        self._limits = limits
-        self._last = np.zeros(2)
-        self._has_value = False
-        self.accepted = self.rejected = 0
-
-    def step(self, measured: npt.ArrayLike | None) -> np.ndarray:
-        """Gate one measurement (None: nothing this period); returns the accepted velocity."""
-        if measured is None:
-            return self._last.copy()
-        u = np.asarray(measured, dtype=np.float64)
-        if self._has_value:
-            ok = bool(np.all(np.abs(u - self._last) <= self._bound + 1e-12))
-        else:
-            ok = bool(np.all(np.abs(u) <= self._limits.velocity))
-        if ok:
-            self._last, self._has_value = u.copy(), True
-            self.accepted += 1
-        else:
-            self.rejected += 1
-        return self._last.copy()
-
-
 class Follower:
-    """One follower's state: gate, smoother, EKF and last measurements.
+    """One follower's state: gate, smoother, EKF, cross-checks and last measurements.
 
     Args:
         config: Decision settings.
-        intrinsics: The follower camera's intrinsics (points are ideal pixels).
+        intrinsics: The follower camera's intrinsics (points are raw pixels).
         layout: The leader screen's layout.
         mount: Mounting geometry.
     """
@@ -233,57 +80,93 @@ class Follower:
         lim = config.limits
         accel = np.array([lim.dv_max, lim.domega_max])
         self._accel = accel
-        self._smoother = VelocitySmoother(
-            accel, config.period, decel=(max(config.brake_decel, lim.dv_max), lim.domega_max)
-        )
+        brake = max(config.brake_decel, lim.dv_max)
+        self._smoother = VelocitySmoother(accel, config.period, decel=(brake, lim.domega_max))
         self._gate: PlausibilityGate | PaperGate = (
             PaperGate(5, accel, config.period, lim)
             if config.gate == "paper"
             else PlausibilityGate(5, accel, config.period, lim)
         )
-        self._ekf: LeaderEkf | None = None
-        self._ekf_t = -math.inf  # time of the EKF's state (the last frame's exposure stamp)
-        self._pending: list[tuple[float, RxResult]] = []  # frames for the EKF since the last step
         # the follower's own velocity per control interval: (interval end, [v, omega])
         self._own: deque[tuple[float, np.ndarray]] = deque(maxlen=32)
-        self._measured: tuple[RxResult, np.ndarray | None] | None = None
+        self._path = OwnPath()
+        self._ekf = EkfRunner(config.ekf, config.period, self._own) if config.kind == "ekf" else None
+        self._sources = SourceMonitor(
+            intrinsics,
+            layout,
+            self.mount,
+            config.estimator,
+            config.authenticated,
+            self._path,
+            replace(config.track, counter_rate=config.leader_rate),
+            link_latency=config.link_latency,
+        )
+        self._safety = (
+            SafetyFilter(SafetyParams(config.min_distance, brake, config.period + config.actuation_delay))
+            if config.safety
+            else None
+        )
+        self._clock = StepClock(config.freshness)
+        self._packets = PacketFreshness(replace(config.freshness, counter_rate=config.leader_rate))
         self._coast: tuple[float, np.ndarray] | None = None  # (since, command) of a moving start
-        self._newest: tuple[float, RxResult, float] | None = None  # (exposure, frame, arrival)
+        self._newest: tuple[float, Selected | None, float] | None = None  # (exposure, measurement, arrival)
+        self._selected: tuple[RxResult, Selected | None] | None = None
+        self._seen_stamp = -math.inf  # exposure stamp of the last pose measurement
         self.s_meas: np.ndarray | None = None  # last pose measurement [x, y, gamma]
         self.u_rx: np.ndarray | None = None  # leader velocity received this step (after prediction)
         self.u_hat = np.zeros(2)  # leader velocity the law used
-        self.target = np.zeros(2)  # control law output before the smoother
+        self.target = np.zeros(2)  # control law output before the smoother and the safety filter
         self.command = np.zeros(2)
         self.fresh = False  # this step had a new pose measurement
+        self.future_frames = 0  # frames refused for a stamp after their arrival
         self._last_seen = -math.inf
         self._last_packet = -math.inf  # time of the last fresh packet
         self._last_seq: int | None = None
 
     def observe(self, t: float, result: RxResult, received: float | None = None) -> None:
-        """Keep the newest decoded camera frame.
+        """Take in a decoded camera frame (the newest is kept for the control step).
 
         Args:
             t: The frame's exposure time stamp (its ROS header stamp), seconds.
             result: What the receiver decoded from it.
             received: When the decoded frame reached the follower, seconds (``t`` if None).
                 A frame is fresh for the control step within one period of its arrival; its
-                age since exposure extends the velocity prediction.
+                age since exposure extends the velocity prediction. A frame stamped after it
+                arrived (beyond ``freshness.future_slack``) is refused.
         """
+        arrival = t if received is None else received
+        slack = self.config.freshness.future_slack
+        if not (math.isfinite(t) and math.isfinite(arrival)) or t > arrival + slack:
+            self.future_frames += 1
+            return
         if self._newest is not None and t < self._newest[0]:
             return  # an older exposure arriving late changes nothing
-        self._newest = (t, result, t if received is None else received)
-        if self.config.kind == "ekf":
-            self._pending.append((t, result))  # the EKF updates on every frame
+        selected = self._select(t, result)
+        self._newest = (t, selected, arrival)
+        if self._ekf is not None and selected is not None:
+            self._ekf.add(t, selected.pose)  # the EKF updates on every frame
+
+    def _select(self, t: float, result: RxResult) -> Selected | None:
+        """The leader measurement of a frame (cached: the same frame may be observed twice)."""
+        cached = self._selected
+        if cached is not None and cached[0] is result:
+            return cached[1]
+        if self.config.crosscheck:
+            selected = self._sources.select(t, result)
+        else:
+            selected = self._sources.plain(t, result)
+        self._selected = (result, selected)
+        return selected
 
     @property
     def ekf(self) -> LeaderEkf | None:
         """The EKF follower's filter (None for the others, or before the first measurement)."""
-        return self._ekf
+        return None if self._ekf is None else self._ekf.ekf
 
     @property
     def ekf_time(self) -> float:
         """Exposure stamp of the last frame the EKF took in, seconds (-inf before any)."""
-        return self._ekf_t
+        return -math.inf if self._ekf is None else self._ekf.time
 
     def start_moving(self, command: npt.ArrayLike, t: float = 0.0) -> None:
         """The follower is already driving at ``command`` ``[v, omega]`` at time ``t`` (in formation).
@@ -296,62 +179,70 @@ class Follower:
         self.command = u.copy()
         self._coast = (t, u.copy())
 
+    def diagnostics(self) -> dict[str, float | int | bool | None]:
+        """Counters of the cross-checks, freshness rules and safety filter (for a diagnostics topic)."""
+        out: dict[str, float | int | bool | None] = dict(self._sources.counts)
+        out.update(
+            motion_consistent=self._sources.verdict,
+            trusted=self._sources.trusted(self._clock.last) if math.isfinite(self._clock.last) else None,
+            packets_not_fresh=self._packets.refused,
+            future_frames=self.future_frames,
+            clock_faults=self._clock.faults,
+            safety_engaged=0 if self._safety is None else self._safety.engaged,
+        )
+        return out
+
+    def _clock_fault(self) -> np.ndarray:
+        """The control clock is not usable: drop everything timed by it and brake."""
+        self._newest, self._coast = None, None
+        self._last_seen = self._last_packet = -math.inf
+        self._packets.reset()
+        self._sources.reset()
+        if self._ekf is not None:
+            self._ekf.reset()
+        self.u_rx, self.fresh, self.target = None, False, np.zeros(2)
+        command = self._smoother.step(self.target) if self.config.smoother else self.target.copy()
+        self.command = command if np.isfinite(command).all() else np.zeros(2)
+        return self.command.copy()
+
     def step(self, t: float, s_bar: npt.ArrayLike, own_velocity: npt.ArrayLike | None = None) -> np.ndarray:
         """One control period at time ``t``.
 
         Args:
-            t: Time, seconds.
+            t: Time, seconds. A time that is not finite, or that runs backwards, drops every
+                measurement stamped in the old time base and brakes.
             s_bar: Desired leader pose in F ``[x, y, gamma]``.
             own_velocity: The follower's measured velocity (odometry: its mean over the last
-                period) for the EKF's prediction; the last command if None.
+                period) for the EKF's prediction and the track; the last command if None.
 
         Returns:
             The velocity command ``[v, omega]`` (m/s, rad/s).
         """
         cfg = self.config
+        if not self._clock.check(t):
+            return self._clock_fault()
         own = np.asarray(self.command if own_velocity is None else own_velocity, dtype=np.float64)
+        if not np.isfinite(own).all():
+            own = self.command.copy()
         self._own.append((t, own.copy()))  # the follower's motion over [t - period, t]
+        self._path.advance(t, own)
         self.u_rx, self.fresh = None, False
         newest = self._newest
-        if newest is not None and newest[2] > t - cfg.period - 1e-9:
-            t_frame, result, _ = newest
-            pose = self._measure(result)
-            if pose is not None:
-                self.s_meas = pose
-                self._last_seen = t
-                self.fresh = True
-            packet = result.packet
-            if packet is not None and packet.seq is not None and packet.seq == self._last_seq:
-                packet = None  # the same frame again: nothing new from the leader
-            if packet is not None and math.isfinite(packet.v) and math.isfinite(packet.omega):
-                self._last_seq = packet.seq
-                self._last_packet = t
-                u = np.array([packet.v, packet.omega])
-                if cfg.predict:
-                    lead = cfg.link_latency + (t - t_frame) + cfg.actuation_delay
-                    u = _extrapolate(u, packet.accel, self._accel * lead)
-                self.u_rx = u
-        if cfg.kind == "ekf":
-            self._run_ekf()
-            if self._ekf is not None:
+        if newest is not None and newest[2] > t + cfg.freshness.future_slack:
+            self._newest, newest = None, None  # arrived "after" now: a clock error
+            self.future_frames += 1
+        if newest is not None and newest[2] > t - cfg.period - 1e-9 and newest[1] is not None:
+            self._take(t, newest[1])
+        if self._ekf is not None:
+            self._ekf.run()
+            if self._ekf.ekf is not None:
                 # no leader drives beyond its limits: an estimate past them is noise (and the
                 # gate would refuse it as a first value, leaving the follower without any)
                 lim = cfg.limits.velocity
-                self.u_hat = self._gate.step(np.clip(self._ekf.leader_velocity, -lim, lim))
+                self.u_hat = self._gate.step(np.clip(self._ekf.ekf.leader_velocity, -lim, lim))
         else:
             self.u_hat = self._gate.step(self.u_rx)
-        stale_link = cfg.kind != "ekf" and t - self._last_packet > cfg.packet_hold_time
-        coast = self._coast
-        if coast is not None and (self.s_meas is not None or t - coast[0] > cfg.hold_time):
-            coast = self._coast = None  # measuring now (or never): the usual rules
-        if coast is not None:
-            self.target = coast[1].copy()  # a moving start before the first frame: keep going
-        elif self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
-            # no fresh measurement (or, for oisac, no fresh packet): stop within the
-            # smoother's limits, as the paper's follower stops when it loses the leader
-            self.target = np.zeros(2)
-        else:
-            self.target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits)
+        self.target = self._target(t, s_bar)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
             command = np.zeros(2)
@@ -359,64 +250,53 @@ class Follower:
         self.command = command
         return self.command.copy()
 
-    def _measure(self, result: RxResult) -> np.ndarray | None:
-        """The leader pose a frame gives (None: no points, no accepted packet when keyed, or no fit)."""
-        cached = self._measured
-        if cached is not None and cached[0] is result:
-            return cached[1]
-        pose = None
-        if result.points is not None and (result.packet is not None or not self.config.authenticated):
-            ideal = self.intrinsics.undistort_points(result.points)
-            est = estimate_pose(ideal, self.intrinsics, self.layout, self.mount, method=self.config.estimator)
-            if est is not None and np.isfinite(est.pose.as_array()).all():
-                pose = est.pose.as_array()
-        self._measured = (result, pose)
-        return pose
-
-    def _run_ekf(self) -> None:
-        """Update the EKF with every frame that arrived since the last step, at its exposure stamp.
-
-        Between frames the EKF is propagated with the follower's own velocity of each control
-        interval (odometry). It starts from the first measured pose, one period before it, with
-        the follower's own velocity as its prior on the leader's (in formation they match;
-        standing, both are zero), propagated over that period at that velocity.
-        """
+    def _take(self, t: float, got: Selected) -> None:
+        """Use a frame's measurement at control time ``t``: its pose, and its packet if fresh."""
         cfg = self.config
-        frames = sorted(self._pending, key=lambda f: f[0])
-        self._pending = []
-        for stamp, result in frames:
-            if stamp <= self._ekf_t:
-                continue  # not newer than the EKF's state
-            z = self._measure(result)
-            if z is None:
-                continue
-            if self._ekf is None:
-                # prior on the leader's velocity: the follower's own (in formation they match;
-                # standing, both are zero)
-                own = self._own[-1][1] if self._own else np.zeros(2)
-                self._ekf = LeaderEkf(cfg.ekf, z, u_l0=own)
-                self._ekf.predict(own, cfg.period)  # one period of that steady motion
-                self._ekf_t = stamp
-            self._predict_to(stamp)
-            self._ekf.update(z)
+        self.s_meas, self._seen_stamp = got.pose, got.stamp
+        self._last_seen = t
+        self.fresh = True
+        packet = got.packet
+        if packet is None or not (math.isfinite(packet.v) and math.isfinite(packet.omega)):
+            return
+        if cfg.crosscheck:
+            if not self._packets.fresh(t, packet, cfg.packet_hold_time, self._sources.verdict):
+                return
+        elif packet.seq is not None and packet.seq == self._last_seq:
+            return  # the same frame again: nothing new from the leader
+        self._last_seq = packet.seq
+        self._last_packet = t
+        u = np.array([packet.v, packet.omega])
+        if cfg.predict:
+            lead = cfg.link_latency + (t - got.stamp) + cfg.actuation_delay
+            u = _extrapolate(u, packet.accel, self._accel * lead)
+        self.u_rx = u
 
-    def _predict_to(self, stamp: float) -> None:
-        """Propagate the EKF from its time to ``stamp`` through the own-velocity intervals."""
-        assert self._ekf is not None
-        period = self.config.period
-        t0 = self._ekf_t
-        u = self._own[-1][1] if self._own else np.zeros(2)
-        for end, u_k in self._own:
-            if end <= t0 + 1e-12:
-                continue
-            u = u_k
-            t1 = min(end, stamp)
-            dt = t1 - t0
-            if dt > 1e-9:
-                self._ekf.predict(u, period if abs(dt - period) < 1e-9 else dt)
-                t0 = t1
-            if end >= stamp:
-                break
-        if stamp - t0 > 1e-9:  # beyond the last interval (a frame newer than the last step)
-            self._ekf.predict(u, stamp - t0)
-        self._ekf_t = stamp
+    def _target(self, t: float, s_bar: npt.ArrayLike) -> np.ndarray:
+        """The control law's output, or a stop, then the safety filter."""
+        cfg = self.config
+        stale_link = cfg.kind != "ekf" and t - self._last_packet > cfg.packet_hold_time
+        coast = self._coast
+        if coast is not None and (self.s_meas is not None or t - coast[0] > cfg.hold_time):
+            coast = self._coast = None  # measuring now (or never): the usual rules
+        if coast is not None:
+            return coast[1].copy()  # a moving start before the first frame: keep going
+        distrusted = cfg.crosscheck and not self._sources.trusted(t)
+        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link or distrusted:
+            # no fresh measurement (or, for oisac, no fresh packet, or a source whose motion
+            # contradicts its packets): stop within the smoother's limits
+            target = np.zeros(2)
+        else:
+            target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits)
+        if self._safety is not None and self.s_meas is not None:
+            rel = self._leader_now(t, self.s_meas)
+            target = self._safety.apply(target, rel)
+        return target
+
+    def _leader_now(self, t: float, s_meas: np.ndarray) -> np.ndarray:
+        """``s_meas`` carried to ``t`` by the follower's own motion (the leader standing)."""
+        then, now = self._path.at(self._seen_stamp), self._path.at(t)
+        leader_o = compose(then, s_meas)
+        c, s = math.cos(now[2]), math.sin(now[2])
+        dx, dy = leader_o[0] - now[0], leader_o[1] - now[1]
+        return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(float(leader_o[2] - now[2]))])

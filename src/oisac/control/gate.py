@@ -12,7 +12,7 @@ from oisac.control.law import VelocityLimits
 from oisac.errors import InputError
 from oisac.sim.kinematics import check_positive, check_vector
 
-__all__ = ["PlausibilityGate"]
+__all__ = ["PaperGate", "PlausibilityGate"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -138,4 +138,43 @@ class PlausibilityGate:
             self._gap = 0
         else:
             self._rejected += 1
+        return self._last.copy()
+
+
+class PaperGate:
+    """The paper's plausibility gate (Sec. III.C): a fixed bound on the change per period.
+
+    A measurement is accepted when ``|u_i - u_i(last)| <= N a_i dt`` in both components; a
+    rejected or missing one leaves the output at the last accepted value. The first is accepted
+    when within ``v_max`` / ``omega_max``. Unlike :class:`PlausibilityGate` the bound does not
+    widen after a gap, and a slowing leader is gated like any other change.
+
+    Args:
+        n: The paper's N.
+        accel: ``[v_dot_des, omega_dot_des]`` (m/s^2, rad/s^2).
+        dt: Period between measurements, seconds.
+        limits: Bounds for the first measurement.
+    """
+
+    def __init__(self, n: int, accel: npt.ArrayLike, dt: float, limits: VelocityLimits) -> None:
+        self._bound = n * np.asarray(accel, dtype=np.float64) * dt
+        self._limits = limits
+        self._last = np.zeros(2)
+        self._has_value = False
+        self.accepted = self.rejected = 0
+
+    def step(self, measured: npt.ArrayLike | None) -> np.ndarray:
+        """Gate one measurement (None: nothing this period); returns the accepted velocity."""
+        if measured is None:
+            return self._last.copy()
+        u = np.asarray(measured, dtype=np.float64)
+        if self._has_value:
+            ok = bool(np.all(np.abs(u - self._last) <= self._bound + 1e-12))
+        else:
+            ok = bool(np.all(np.abs(u) <= self._limits.velocity))
+        if ok:
+            self._last, self._has_value = u.copy(), True
+            self.accepted += 1
+        else:
+            self.rejected += 1
         return self._last.copy()

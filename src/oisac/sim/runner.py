@@ -346,6 +346,7 @@ def simulate(
         "hold_time": fs.hold_time,
         "smoother": fs.smoother,
         "link_latency": scenario.t_tx + 0.5 / scenario.f_pub,
+        "leader_rate": scenario.f_pub,
         "actuation_delay": 0.5 * CONTROL_DT + robot.follower_tau + robot.dead_time,
         "limits": limits,
     }
