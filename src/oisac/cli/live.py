@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
+import stat
 import sys
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import cv2
 import numpy as np
 
+from oisac.cli.checks import bounded_lines, check_int
 from oisac.errors import InputError, OisacError
+from oisac.files import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 from oisac.link.auth import LinkKey
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
@@ -23,7 +27,10 @@ from oisac.sensing.camera import CameraIntrinsics, load_camera_info
 from oisac.sensing.geometry import Mount
 from oisac.sensing.pose import estimate_pose
 
-__all__ = ["parse_velocity", "rx", "tx"]
+__all__ = ["MAX_CAMERA_INDEX", "parse_velocity", "rx", "tx"]
+
+#: Largest camera index accepted by ``oisac rx --camera N``.
+MAX_CAMERA_INDEX = 255
 
 
 def parse_velocity(line: str) -> tuple[float, float]:
@@ -43,15 +50,55 @@ def parse_velocity(line: str) -> tuple[float, float]:
         raise InputError(f'expected \'v omega\' or {{"v": .., "omega": ..}}, got {text!r}') from None
 
 
-def _lines(udp_port: int | None) -> Iterator[str]:
+def _bind(udp_port: int | None) -> socket.socket | None:
+    """The UDP socket on 127.0.0.1:``udp_port`` (None: read stdin).
+
+    Raises:
+        InputError: The port is out of range or cannot be bound.
+    """
     if udp_port is None:
-        yield from sys.stdin
-        return
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        return None
+    check_int(udp_port, "--udp", 1, 65535)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
         sock.bind(("127.0.0.1", udp_port))
+    except OSError as err:
+        sock.close()
+        raise InputError(f"--udp {udp_port}: cannot listen on 127.0.0.1:{udp_port}: {err.strerror}") from None
+    return sock
+
+
+def _lines(sock: socket.socket | None) -> Iterator[str]:
+    if sock is None:
+        yield from bounded_lines(sys.stdin)
+        return
+    with sock:
         while True:
             data, _ = sock.recvfrom(4096)
             yield data.decode("utf-8", "replace")
+
+
+def _window(windowed: bool) -> Any:
+    """The full-screen window, or a one-line error when there is no display to show it on.
+
+    Raises:
+        OisacError: No display (``$DISPLAY`` unset on X11 systems), or Tk cannot open it.
+    """
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        raise OisacError("tx needs a display: $DISPLAY is not set (run it on the leader's screen)")
+    try:
+        import tkinter
+
+        from oisac.ros.window import FullScreenWindow
+    except ImportError as err:
+        raise OisacError(f"tx needs Tk and Pillow: {err}") from None
+    try:
+        window = FullScreenWindow("oisac tx")
+        if windowed:
+            window.root.attributes("-fullscreen", False)
+    except tkinter.TclError as err:
+        raise OisacError(f"tx cannot open a window: {err}") from None
+    return window
 
 
 def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: LinkKey | None = None) -> int:
@@ -64,18 +111,20 @@ def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: Link
     Returns:
         0.
     """
-    from oisac.ros.window import FullScreenWindow
-
     renderer = FrameRenderer(mode=mode, key=key, clock=time.time)
     limits = VelocityLimits()
-    window = FullScreenWindow("oisac tx")
-    if windowed:
-        window.root.attributes("-fullscreen", False)
+    sock = _bind(udp_port)
+    try:
+        window = _window(windowed)
+    except OisacError:
+        if sock is not None:
+            sock.close()
+        raise
     done = threading.Event()
 
     def feed() -> None:
         seq = 0
-        for line in _lines(udp_port):
+        for line in _lines(sock):
             if not line.strip():
                 continue
             try:
@@ -97,6 +146,43 @@ def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: Link
     return 0
 
 
+def _check_size(width: float, height: float, source: str) -> None:
+    if width * height > MAX_IMAGE_PIXELS or max(width, height) > MAX_IMAGE_SIDE:
+        raise InputError(
+            f"--camera {source!r}: frames of {width:.0f}x{height:.0f} pixels are too large "
+            f"(the limit is {MAX_IMAGE_PIXELS} pixels, e.g. 4096x4096)"
+        )
+
+
+def _open_source(source: str) -> cv2.VideoCapture:
+    """Open a camera (an index) or a video file (or a stream URL, or an image-sequence pattern).
+
+    Raises:
+        InputError: An index out of range; a path that does not exist or is a folder, a pipe
+            or a socket; a source whose frames are over the pixel limit.
+        OisacError: OpenCV cannot open it.
+    """
+    if source.isascii() and source.isdigit():
+        cap = cv2.VideoCapture(check_int(int(source), "--camera (a camera index)", 0, MAX_CAMERA_INDEX))
+    else:
+        if "://" not in source and "%" not in source:  # a file: not a URL, not a pattern (img%03d.png)
+            try:
+                mode = os.stat(source).st_mode
+            except OSError as err:
+                raise InputError(f"cannot open camera or video {source!r}: {err.strerror or err}") from None
+            if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):  # a file, or a device (/dev/video0)
+                raise InputError(f"cannot open camera or video {source!r}: not a file or a camera device")
+        cap = cv2.VideoCapture(source)
+    if not cap.isOpened():
+        raise OisacError(f"cannot open camera or video {source!r}")
+    try:
+        _check_size(cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT), source)
+    except InputError:
+        cap.release()
+        raise
+    return cap
+
+
 def rx(
     source: str,
     mode: str,
@@ -114,10 +200,10 @@ def rx(
         0, or 2 if the source cannot be opened.
     """
     out = out or sys.stdout
-    cap = cv2.VideoCapture(int(source) if source.isdigit() else source)
-    if not cap.isOpened():
-        raise OisacError(f"cannot open camera or video {source!r}")
+    if max_frames is not None:
+        check_int(max_frames, "--frames", 0)
     intr = load_camera_info(camera) if camera is not None else None
+    cap = _open_source(source)
     receiver = Receiver(mode=mode, intrinsics=intr, key=key, clock=time.time)
     cam = intr or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
@@ -127,6 +213,7 @@ def rx(
             ok, frame = cap.read()
             if not ok:
                 break
+            _check_size(frame.shape[1], frame.shape[0], source)
             if intr is None and (frame.shape[1], frame.shape[0]) != (cam.width, cam.height):
                 # no calibration given: assume SPEC's field of view scaled to this image
                 f = 500.0 * frame.shape[1] / 640

@@ -18,8 +18,19 @@ from typing import Any, TextIO
 import cv2
 import numpy as np
 
+from oisac.cli.checks import (
+    MAX_SEED,
+    LazyBar,
+    check_int,
+    load_key,
+    output_dir,
+    output_file,
+    read_image,
+    regular_file,
+)
 from oisac.cli.run import run, tune_ekf
 from oisac.errors import OisacError
+from oisac.files import one_line
 from oisac.link.auth import DEFAULT_SALT, LinkKey
 from oisac.link.packet import Mode, Packet
 from oisac.link.receiver import Receiver, RxResult
@@ -60,13 +71,14 @@ def frame(
     """
     out = out or sys.stdout
     link_mode = Mode.parse(mode)
-    if key is not None and seq < 0:
-        raise OisacError("with a key, --seq is the frame counter and must be >= 0")
+    if key is not None:
+        check_int(seq, "with a key, --seq (the 64-bit frame counter)", 0, 2**64 - 2)
+    if output.suffix.lower() != ".png":
+        raise OisacError(f"output must be a .png file (lossless), got {output}")
+    output_file(output, "-o/--output")
     renderer = FrameRenderer(mode=link_mode, key=key, counter=max(seq, 0))
     packet = Packet(v=v, omega=omega, seq=seq if link_mode is Mode.DEFAULT else None)
     image = renderer.render(packet)
-    if output.suffix.lower() != ".png":
-        raise OisacError(f"output must be a .png file (lossless), got {output}")
     try:
         ok = cv2.imwrite(str(output), image)
     except cv2.error as err:
@@ -114,8 +126,12 @@ def decode(
 ) -> int:
     """Decode image files in order, as frames of one video, one JSON line each.
 
+    Each image must be a PNG, JPEG, BMP, TIFF, WebP or PNM file of at most 64 MiB and
+    4096 x 4096 pixels (checked from its header before decoding); a file that is not gets an
+    ``error`` line, and a one-line message on stderr.
+
     Args:
-        images: Image files (anything OpenCV reads).
+        images: Image files.
         mode: ``paper`` or ``default``.
         camera: Optional OpenCV or ROS camera_info YAML file.
         out: Stream for the JSON lines.
@@ -135,16 +151,13 @@ def decode(
     paper = receiver.mode is Mode.PAPER
     code = 0
     for path in images:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR) if os.path.isfile(path) else None
-        if image is None:
-            why = "no such file" if not os.path.exists(path) else "not a readable image"
-            print(_error_record(str(path), why), file=out)
-            code = 1
-            continue
         try:
-            result = receiver.receive(image)
+            result = receiver.receive(read_image(path))
         except OisacError as err:
-            print(_error_record(str(path), str(err)), file=out)
+            why = one_line(str(err))
+            print(_error_record(str(path), why), file=out)
+            named = why if str(path) in why else f"{path}: {why}"
+            print(f"oisac: decode: {one_line(named)}", file=sys.stderr)
             code = 1
             continue
         pose = None
@@ -175,19 +188,20 @@ def link_bench(
         InputError: Unknown camera preset (before anything is measured or written).
     """
     out = out or sys.stdout
-    from tqdm import tqdm
-
     from oisac.experiments import link_bench as lb
     from oisac.sim.presets import preset
 
+    check_int(frames, "--frames", 1)
+    check_int(seed, "--seed", 0, MAX_SEED)
+    check_int(workers, "--workers", 1, 1024)
     cam_preset = preset(camera_preset)
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir)
     dist = tuple(distances) if distances else lb.DEFAULT_DISTANCES
     ang = tuple(angles) if angles else lb.DEFAULT_ANGLES
     total = frames * 2 * (len(dist) + len(ang))
     json_path = out_dir / "link_bench.json"
-    with tqdm(total=total, unit="frame", desc="link-bench", file=sys.stderr) as bar:
+    with LazyBar(total=total, unit="frame", desc="link-bench") as bar:
         try:
             points = lb.run_link_bench(
                 frames,
@@ -216,7 +230,10 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None
     from oisac.sensing.geometry import RelativePose
     from oisac.sim.camera_model import CameraEffects, CameraModel
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_int(frames, "--frames", 1)
+    check_int(seed, "--seed", 0, MAX_SEED)
+    check_int(workers, "--workers", 1, 1024)
+    output_dir(out_dir)
     rng = np.random.default_rng(seed)
     for mode in ("paper", "default"):
         renderer = FrameRenderer(mode=mode)
@@ -250,6 +267,8 @@ def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = N
 
     from oisac.experiments.report import run_experiments
 
+    check_int(workers, "--workers", 1, 1024)
+    output_dir(out_dir)
     bars: dict[str, Any] = {}
 
     def progress(stage: str, done: int, total: int) -> None:
@@ -300,6 +319,9 @@ def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") 
     import shutil
     import subprocess
 
+    from oisac.cli.run import resolve_scenario
+
+    resolve_scenario(scenario)  # a bad scenario is reported here, before ROS starts
     if shutil.which("roslaunch") is None:
         raise OisacError(
             "roslaunch not found: install ROS 1 from Debian (apt install python3-roslaunch python3-rospy "
@@ -448,11 +470,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "frame":
-            return frame(
-                args.v, args.omega, args.seq, args.mode, args.output, key=LinkKey.load(args.key_file)
-            )
+            return frame(args.v, args.omega, args.seq, args.mode, args.output, key=load_key(args.key_file))
         if args.command == "decode":
-            return decode(args.images, args.mode, args.camera, key=LinkKey.load(args.key_file))
+            return decode(args.images, args.mode, args.camera, key=load_key(args.key_file))
         if args.command == "link-bench":
             return link_bench(
                 args.frames,
@@ -468,11 +488,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command in ("tx", "rx"):
             from oisac.cli import live
 
-            key = LinkKey.load(args.key_file)
+            key = load_key(args.key_file)
             if args.command == "tx":
                 return live.tx(args.mode, args.udp, args.windowed, key=key)
             return live.rx(args.source, args.mode, args.camera_info, args.frames, key=key)
         if args.command == "export-bag":
+            regular_file(args.log, "log")
+            output_file(args.output, "-o/--output")
             try:
                 from oisac.ros.bag import export_bag
             except ImportError:
@@ -492,7 +514,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return keygen(args.output, args.passphrase, args.salt)
         return demo(args.out, args.frames, args.seed, args.workers)
     except OisacError as err:
-        print(f"oisac: error: {err}", file=sys.stderr)
+        print(f"oisac: error: {one_line(str(err))}", file=sys.stderr)
         return 2
 
 

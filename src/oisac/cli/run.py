@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any, TextIO
@@ -11,14 +12,22 @@ from typing import Any, TextIO
 import cv2
 import numpy as np
 
+from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, output_file
 from oisac.errors import InputError, OisacError
 from oisac.link.receiver import RxResult
 
-__all__ = ["run", "run_summary", "tune_ekf"]
+__all__ = ["resolve_scenario", "run", "run_summary", "tune_ekf"]
+
+_FILE_STEM = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
 
 
-def _resolve_scenario(name: str) -> Any:
-    """A built-in scenario, ``braking_v<v>`` (the experiments' braking trial at v m/s), or a TOML file."""
+def resolve_scenario(name: str) -> Any:
+    """A built-in scenario, ``braking_v<v>`` (the experiments' braking trial at v m/s), or a TOML file.
+
+    Raises:
+        InputError: A ``braking_v<v>`` speed out of range.
+        ConfigError: The TOML file cannot be read or is invalid.
+    """
     from oisac.experiments import formation as fm
     from oisac.sim.scenario import builtin_scenarios, load_scenario
 
@@ -104,13 +113,18 @@ def run(
     models = {"turtlebot2": RobotModel.turtlebot2, "ideal": RobotModel.ideal}
     if robot not in models:
         raise InputError(f"--robot must be one of {', '.join(models)}, got {robot!r}")
-    sc = _resolve_scenario(scenario)
+    if seed is not None:
+        check_int(seed, "--seed", 0, MAX_SEED)
+    sc = resolve_scenario(scenario)
     ekf = et.tuned_ekf() if follower == "ekf" else None
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir)
     stem = f"{sc.name}_{follower}"  # names keep their dots (braking_v0.3_oisac.csv)
+    if not _FILE_STEM.fullmatch(stem):  # a scenario built in code, not parsed from a file
+        raise InputError(f"scenario name {sc.name[:80]!r} is not a plain file name")
     writer = None
     hook = None
     if video is not None:
+        output_file(video, "--video")
         fourcc = cv2.VideoWriter.fourcc(*"mp4v")
         writer = cv2.VideoWriter(str(video), fourcc, sc.camera.fps, (640, 480))
         if not writer.isOpened():
@@ -156,14 +170,17 @@ def run(
     finally:
         if writer is not None:
             writer.release()
-    write_log_csv(log, out_dir / f"{stem}.csv")
-    with open(out_dir / f"{stem}_frames.csv", "w") as fh:
-        if log.frames:
-            fh.write(",".join(log.frames[0]) + "\n")
-            for fr in log.frames:
-                fh.write(",".join(f"{v:.6g}" for v in fr.values()) + "\n")
     info = run_summary(log)
-    (out_dir / f"{stem}.json").write_text(json.dumps(info, indent=1, allow_nan=False))
+    try:
+        write_log_csv(log, out_dir / f"{stem}.csv")
+        with open(out_dir / f"{stem}_frames.csv", "w") as fh:
+            if log.frames:
+                fh.write(",".join(log.frames[0]) + "\n")
+                for fr in log.frames:
+                    fh.write(",".join(f"{v:.6g}" for v in fr.values()) + "\n")
+        (out_dir / f"{stem}.json").write_text(json.dumps(info, indent=1, allow_nan=False))
+    except OSError as err:
+        raise OisacError(f"cannot write the run's files in {out_dir}: {err.strerror or err}") from None
     print(json.dumps(info, allow_nan=False), file=out)
     return return_code
 
@@ -171,16 +188,21 @@ def run(
 def tune_ekf(out_path: Path | None, workers: int, out: TextIO | None = None) -> int:
     """Tune the EKF follower (off the test set) and write the settings file the others read."""
     out = out or sys.stdout
-    from tqdm import tqdm
-
     from oisac.experiments import ekf_tuning as et
     from oisac.experiments import formation as fm
 
+    check_int(workers, "--workers", 1, 1024)
+    from importlib import resources
+
+    output_file(out_path or Path(str(resources.files("oisac.scenarios") / et.TUNED_FILE)), "--out")
     n = len(et.ekf_grid()) * (
         len(et.TUNE_SCENARIOS) * len(et.TUNE_SEEDS) + len(fm.BRAKING_LEVELS) * len(et.BEST_ON_TEST_SEEDS)
     )
-    with tqdm(total=n, desc="EKF tuning", file=sys.stderr, unit="run") as bar:
-        doc = et.write_tuned_ekf(out_path, workers=workers, progress=bar.update)
+    with LazyBar(total=n, desc="EKF tuning", unit="run") as bar:
+        try:
+            doc = et.write_tuned_ekf(out_path, workers=workers, progress=bar.update)
+        except OSError as err:
+            raise OisacError(f"cannot write {out_path}: {err.strerror or err}") from None
     print(
         json.dumps({"tuned": doc["tuned"], "best_on_test": doc.get("best_on_test")}, allow_nan=False),
         file=out,

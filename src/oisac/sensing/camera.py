@@ -19,6 +19,7 @@ import numpy.typing as npt
 import yaml
 
 from oisac.errors import ConfigError, InputError
+from oisac.files import MAX_CONFIG_BYTES, one_line, read_bounded
 
 __all__ = ["DISTORTION_MODELS", "CameraIntrinsics", "load_camera_info", "save_camera_info"]
 
@@ -173,17 +174,57 @@ def _fs_to_py(node: Any) -> Any:
     return str(node.string()) if node.isString() else None
 
 
-def _read(path: str | os.PathLike[str]) -> dict[str, Any]:
+#: Deepest nesting of lists and mappings read from a camera file (a camera_info file needs 3).
+MAX_CAMERA_DEPTH = 32
+
+
+def _where(event: yaml.Event) -> str:
+    mark = event.start_mark
+    return "" if mark is None else f"line {mark.line + 1}, column {mark.column + 1}"
+
+
+class _PlainLoader(yaml.SafeLoader):
+    """A YAML loader that refuses anchors and aliases (no "billion laughs") and deep nesting."""
+
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()  # type: ignore[no-untyped-call]
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+            raise yaml.YAMLError(f"YAML anchors and aliases are not allowed ({_where(event)})")
+        self._depth += 1
+        if self._depth > MAX_CAMERA_DEPTH:
+            raise yaml.YAMLError(f"nested over {MAX_CAMERA_DEPTH} levels deep ({_where(event)})")
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def _load_yaml(text: str) -> Any:
+    """Parse YAML with :class:`_PlainLoader` (plain data only)."""
+    loader = _PlainLoader(text)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _read(path: str | os.PathLike[str]) -> dict[str, Any]:
+    raw = read_bounded(path, MAX_CONFIG_BYTES, "camera file", ConfigError)
+    try:
+        text = raw.decode("utf-8-sig")
         if text.lstrip().startswith(("<", "%YAML")):  # OpenCV FileStorage: XML or YAML directive
             fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
             data = _fs_to_py(fs.root()) if fs.isOpened() else None
         else:
-            data = yaml.safe_load(text)
+            data = _load_yaml(text)
+    except RecursionError:
+        raise ConfigError(f"{path}: cannot read camera info: nested too deeply") from None
     # cv2 reports some parse failures as a SystemError wrapping the cv2.error.
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, cv2.error, SystemError) as exc:
-        raise ConfigError(f"{path}: cannot read camera info: {exc.__cause__ or exc}") from None
+    except (UnicodeDecodeError, yaml.YAMLError, cv2.error, SystemError) as exc:
+        why = one_line(str(exc.__cause__ or exc))
+        raise ConfigError(f"{path}: cannot read camera info: {why}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of camera info fields")
     return data

@@ -23,6 +23,7 @@ Every value is checked; an error names the file, the field and the allowed range
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from oisac.errors import ConfigError
+from oisac.files import MAX_CONFIG_BYTES, one_line, read_bounded
 
 __all__ = [
     "CameraSettings",
@@ -104,6 +106,9 @@ class CameraSettings:
 
 
 STARTS = ("rest", "formation")
+#: Longest scenario name (it names the run's files: ``<name>_<follower>.csv``).
+MAX_NAME_CHARS = 100
+_NAME = re.compile(rf"[A-Za-z0-9_-][A-Za-z0-9._-]{{0,{MAX_NAME_CHARS - 1}}}")
 FAULT_KINDS = ("dropout", "frame_drop", "occlusion", "glare", "leader_stop")
 
 
@@ -297,6 +302,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{source}: name must be a non-empty string")
+    if not _NAME.fullmatch(name):
+        raise ConfigError(
+            f"{source}: name {name[:80]!r} must be a plain file name: letters, digits, '.', '_' or '-', "
+            f"not starting with '.', at most {MAX_NAME_CHARS} characters (it names the run's files)"
+        )
     duration = top.number("duration", None, 0.0, 3600.0, positive=True)
     segment_tables = _tables(data, "segment", source)
     if not segment_tables:
@@ -364,18 +374,22 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file.
 
+    The file is read only if it is a regular file of at most 256 KiB
+    (:data:`oisac.files.MAX_CONFIG_BYTES`).
+
     Raises:
         ConfigError: The file cannot be read, is not TOML, or a field is invalid.
     """
     p = Path(path)
+    raw = read_bounded(p, MAX_CONFIG_BYTES, "scenario", ConfigError)
     try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read scenario {p}: {err}") from None
-    try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"cannot read scenario {p}: not UTF-8 text ({err.reason})") from None
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: not valid TOML: {err}") from None
+        raise ConfigError(f"{p}: not valid TOML: {one_line(str(err))}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML: nested too deeply") from None
     return parse_scenario(data, str(p))
 
 

@@ -1,0 +1,215 @@
+"""Checks of the command line's arguments, so that every bad one is a one-line error.
+
+Numbers are checked against their ranges, output folders and files are checked before a long
+run starts, and every file a command reads goes through :mod:`oisac.files` (bounded reads,
+image sizes from headers).
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, TextIO
+
+import cv2
+import numpy as np
+
+from oisac.errors import ConfigError, InputError
+from oisac.files import MAX_IMAGE_BYTES, check_image, image_size, read_bounded
+from oisac.link.auth import LinkKey
+
+__all__ = [
+    "MAX_KEY_FILE_BYTES",
+    "MAX_LINE_CHARS",
+    "MAX_SEED",
+    "LazyBar",
+    "bounded_lines",
+    "check_int",
+    "load_key",
+    "output_dir",
+    "output_file",
+    "read_image",
+    "regular_file",
+]
+
+#: Largest seed accepted (numpy's SeedSequence takes any non-negative integer; 63 bits suffice).
+MAX_SEED = 2**63 - 1
+#: Largest key file read, bytes (a 256-bit hex key is 65).
+MAX_KEY_FILE_BYTES = 4096
+#: Longest input line read by ``oisac tx`` (a ``v omega`` line is a few dozen characters).
+MAX_LINE_CHARS = 1024
+
+
+def check_int(value: object, name: str, lo: int, hi: int | None = None) -> int:
+    """``value`` if it is an integer in ``[lo, hi]`` (no upper bound if ``hi`` is None).
+
+    Raises:
+        InputError: Anything else; the message names the option ``name`` and the range.
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{name} must be an integer, got {value!r}")
+    if value < lo or (hi is not None and value > hi):
+        span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        shown = str(value) if abs(value) < 10**30 else f"a {len(str(abs(value)))}-digit number"
+        raise InputError(f"{name} must be an integer {span}, got {shown}")
+    return value
+
+
+def _why(err: OSError) -> str:
+    return err.strerror or err.__class__.__name__
+
+
+def output_dir(path: Path, name: str = "--out") -> Path:
+    """Create the output folder ``path`` if needed and check that it can be written to.
+
+    Raises:
+        InputError: It cannot be created (a file is in the way, no permission) or written.
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise InputError(f"{name} {path}: exists and is not a folder") from None
+    except OSError as err:
+        raise InputError(f"{name} {path}: cannot create the folder: {_why(err)}") from None
+    if not path.is_dir():
+        raise InputError(f"{name} {path}: not a folder")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{name} {path}: the folder is not writable")
+    return path
+
+
+def output_file(path: Path, name: str) -> Path:
+    """Check, before any work, that the file ``path`` can be written.
+
+    Its folder must exist and be writable, and the path must not be a folder, a pipe or a device.
+
+    Raises:
+        InputError: It cannot be.
+    """
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        info = None
+    except OSError as err:
+        raise InputError(f"{name} {path}: cannot write here: {_why(err)}") from None
+    if info is not None and not stat.S_ISREG(info.st_mode):
+        raise InputError(f"{name} {path}: exists and is not a regular file")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{name} {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK) or (info is not None and not os.access(path, os.W_OK)):
+        raise InputError(f"{name} {path}: not writable")
+    return path
+
+
+def regular_file(path: Path, name: str) -> Path:
+    """``path`` if it is an existing regular file (not a folder, a pipe or a device).
+
+    Raises:
+        InputError: It is not.
+    """
+    try:
+        info = os.stat(path)
+    except OSError as err:
+        raise InputError(f"{name} {path}: {_why(err)}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(f"{name} {path}: not a regular file")
+    return path
+
+
+def load_key(path: Path | None) -> LinkKey | None:
+    """The key in the key file ``path`` (a regular file of at most 4 KiB), else $OISAC_KEY, else None.
+
+    Raises:
+        ConfigError: The file cannot be read, is not a regular file, is too large, or holds no
+            valid key (the message never shows the key).
+    """
+    if not path:
+        return LinkKey.from_env()
+    raw = read_bounded(path, MAX_KEY_FILE_BYTES, "key file", ConfigError)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"cannot read key file {path}: not UTF-8 text") from None
+    return LinkKey.parse(text, str(path))
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An image file as an 8-bit BGR array, refused before decoding if too large.
+
+    The file must be a regular file of at most 64 MiB, in a format whose header gives its
+    size (see :data:`oisac.files.IMAGE_FORMATS`), of at most 4096 x 4096 pixels.
+
+    Raises:
+        InputError: ``no such file``, ``not a readable image`` (not one of those formats, or
+            a file OpenCV cannot decode), or a message naming the limit exceeded.
+    """
+    if not os.path.lexists(path):
+        raise InputError("no such file")
+    data = read_bounded(path, MAX_IMAGE_BYTES, "image")
+    if image_size(data) is None:
+        raise InputError("not a readable image")  # not a format whose header gives the size
+    check_image(data, str(path))
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error:
+        image = None
+    if image is None:
+        raise InputError("not a readable image")
+    return np.asarray(image)
+
+
+def bounded_lines(stream: TextIO, limit: int = MAX_LINE_CHARS) -> Iterator[str]:
+    """The lines of ``stream``; a line over ``limit`` characters is reported on stderr and skipped.
+
+    Unlike iterating over the stream, this never holds more than ``limit`` characters of one
+    line (``oisac tx < /dev/zero`` does not fill the memory).
+    """
+    while True:
+        line = stream.readline(limit + 1)
+        if not line:
+            return
+        if len(line) <= limit or line.endswith("\n"):
+            yield line
+            continue
+        while line and not line.endswith("\n"):  # drop the rest of the long line
+            line = stream.readline(limit + 1)
+        print(f"oisac tx: skipped: a line over {limit} characters", file=sys.stderr)
+
+
+class LazyBar:
+    """A tqdm progress bar on stderr, opened at the first update.
+
+    An argument error raised before any progress then prints nothing but its one line.
+
+    Args:
+        total: Steps in all.
+        desc: The bar's label.
+        unit: The step's unit.
+    """
+
+    def __init__(self, total: int, desc: str, unit: str) -> None:
+        self.total, self.desc, self.unit = total, desc, unit
+        self._bar: Any = None
+
+    def update(self, n: int = 1) -> None:
+        """Advance the bar by ``n`` steps (opening it first if needed)."""
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, desc=self.desc, unit=self.unit, file=sys.stderr)
+        self._bar.update(n)
+
+    def close(self) -> None:
+        """Close the bar if it was opened."""
+        if self._bar is not None:
+            self._bar.close()
+
+    def __enter__(self) -> LazyBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
