@@ -151,8 +151,12 @@ class FollowerNode:
         self._diag_timer = rospy.Timer(rospy.Duration(1.0), self._on_diag)
 
     def shutdown(self) -> None:
-        """Stop the decode thread (registered with ``rospy.on_shutdown``; a running decode ends first)."""
-        self._worker.stop(timeout=1.0)
+        """Stop the decode thread (registered with ``rospy.on_shutdown``).
+
+        Waits up to 0.5 s for a decode in progress to end; a longer one is left to the daemon
+        thread, which the interpreter ends at exit.
+        """
+        self._worker.stop(timeout=0.5)
 
     def _on_info(self, msg: CameraInfo) -> None:
         if self._ready.is_set():
