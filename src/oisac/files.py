@@ -28,6 +28,7 @@ __all__ = [
     "image_size",
     "one_line",
     "read_bounded",
+    "read_head",
     "read_image_bytes",
 ]
 
@@ -120,6 +121,23 @@ def read_bounded(
     if got > limit:
         raise error(f"{what} {name} is over the limit of {limit} bytes")
     return b"".join(parts)
+
+
+def read_head(path: str | os.PathLike[str], size: int = 1 << 18) -> bytes:
+    """The first ``size`` bytes of a regular file (fewer if it is shorter), or b"" if it cannot be read.
+
+    It does not block on a FIFO, and reads nothing from anything that is not a regular file.
+    """
+    try:
+        fd = os.open(os.fspath(path), os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return b""
+    try:
+        return os.read(fd, size) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
+    except OSError:
+        return b""
+    finally:
+        os.close(fd)
 
 
 def _png(data: bytes) -> tuple[int, int] | None:

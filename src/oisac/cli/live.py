@@ -18,7 +18,7 @@ import numpy as np
 
 from oisac.cli.checks import bounded_lines, check_int
 from oisac.errors import InputError, OisacError
-from oisac.files import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+from oisac.files import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, image_size, read_head
 from oisac.link.auth import LinkKey
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
@@ -172,6 +172,9 @@ def _open_source(source: str) -> cv2.VideoCapture:
                 raise InputError(f"cannot open camera or video {source!r}: {err.strerror or err}") from None
             if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):  # a file, or a device (/dev/video0)
                 raise InputError(f"cannot open camera or video {source!r}: not a file or a camera device")
+            found = image_size(read_head(source))  # a still image: its header says its size
+            if found is not None and found[1] is not None:
+                _check_size(*found[1], source)
         cap = cv2.VideoCapture(source)
     if not cap.isOpened():
         raise OisacError(f"cannot open camera or video {source!r}")
