@@ -17,8 +17,9 @@ from oisac.experiments.formation import (
     information_age,
 )
 from oisac.sensing.geometry import Mount
+from oisac.sim.eye import camera_view as _camera_view
 from oisac.sim.robot import RobotModel
-from oisac.sim.runner import _camera_view, simulate
+from oisac.sim.runner import simulate
 from oisac.sim.scenario import Segment, builtin_scenarios, load_scenario, parse_scenario
 
 

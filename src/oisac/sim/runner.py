@@ -22,30 +22,28 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, control_law, formation_error
 from oisac.control.visibility import check_visibility
 from oisac.estimation.leader import LeaderEkfSettings
-from oisac.link.layout import ScreenLayout
-from oisac.link.packet import SEQ_MODULUS, Mode, Packet
-from oisac.link.receiver import Receiver, RxResult
-from oisac.link.transmitter import FrameRenderer
+from oisac.link.auth import LinkKey
+from oisac.link.packet import Mode
+from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
-from oisac.sensing.geometry import Mount, RelativePose
-from oisac.sim.camera_model import CameraEffects
+from oisac.sensing.geometry import Mount
+from oisac.sim.adversary import Adversary
 from oisac.sim.display import DisplayPipeline, DisplaySettings
+from oisac.sim.eye import Eye
 from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
-from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, TiltedCamera, Trial
-from oisac.sim.scenario import Fault, Scenario
+from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
+from oisac.sim.scenario import Scenario
 
 __all__ = ["RunLog", "simulate", "steady_errors", "summary"]
 
 SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the ideal base's lag)
 CONTROL_DT = 0.1  # s, the paper's control period
-SHAKE_HZ, SHAKE_DECAY = 6.0, 0.4  # body-shake frequency (Hz) and decay time (s)
 
 
 @dataclass
@@ -79,54 +77,6 @@ class RunLog:
         return np.array([r[name] for r in self.rows], dtype=np.float64)
 
 
-class _Shake:
-    """Yaw jitter of the camera that grows with the follower's acceleration and decays."""
-
-    def __init__(self, gain: float, rng: np.random.Generator) -> None:
-        self.gain, self.amp, self.phase = gain, 0.0, float(rng.uniform(0, 2 * math.pi))
-
-    def step(self, accel: float, dt: float) -> None:
-        self.amp = max(self.amp * math.exp(-dt / SHAKE_DECAY), self.gain * abs(accel))
-        self.phase += 2 * math.pi * SHAKE_HZ * dt
-
-    def angle(self) -> float:
-        return self.amp * math.sin(self.phase)
-
-    def rate(self) -> float:
-        return self.amp * 2 * math.pi * SHAKE_HZ * math.cos(self.phase)
-
-
-def _camera_view(s: np.ndarray, yaw: float, mount: Mount) -> RelativePose:
-    """The leader pose as a camera turned by ``yaw`` (rad, left positive) sees it."""
-    c, sn = math.cos(-yaw), math.sin(-yaw)
-    px, py = s[0] - mount.d_f, s[1]
-    return RelativePose(mount.d_f + c * px - sn * py, sn * px + c * py, float(s[2]) - yaw)
-
-
-def _apply_faults(
-    image: np.ndarray, points: np.ndarray, active: list[Fault], layout: ScreenLayout
-) -> np.ndarray:
-    """Occlusion (marker B covered by a dark object) and glare (a saturated patch on the screen)."""
-    if not any(f.kind in ("occlusion", "glare") for f in active):
-        return image
-    out = image.copy()
-    span = float(np.hypot(*(points[1] - points[0])))  # A to B, image pixels
-    for f in active:
-        if f.kind == "occlusion":
-            half = 0.7 * span * layout.marker_w_px / (layout.l1_m / layout.pitch_x_m)
-            x, y = points[1]
-            cv2.rectangle(
-                out, (int(x - half), int(y - half)), (int(x + half), int(y + half)), (20, 20, 20), -1
-            )
-        elif f.kind == "glare":
-            centre = points.mean(axis=0) + np.array([0.15 * span, -0.1 * span])
-            axes = (max(1, int(f.level * span)), max(1, int(0.6 * f.level * span)))
-            cv2.ellipse(
-                out, (int(centre[0]), int(centre[1])), axes, 20, 0, 360, (255, 255, 255), -1, cv2.LINE_AA
-            )
-    return out
-
-
 def _profile_target(scenario: Scenario, t: float) -> tuple[float, float, np.ndarray]:
     _, seg = scenario.segment_at(t)
     return seg.v, seg.omega, np.array(seg.s_bar, dtype=np.float64)
@@ -137,95 +87,6 @@ def _control_after(t: float, next_control: float) -> float:
     if t <= next_control + 1e-9:
         return next_control
     return next_control + CONTROL_DT * math.ceil((t - next_control - 1e-9) / CONTROL_DT)
-
-
-class _Eye:
-    """The follower's camera in the world: renders the leader's screen at the true pose and decodes it.
-
-    The world renders with the trial's true intrinsics, mounting and camera yaw; the receiver
-    knows none of them.
-    """
-
-    def __init__(
-        self, scenario: Scenario, mode: Mode, rng: np.random.Generator, trial: Trial, log: RunLog
-    ) -> None:
-        self.scenario, self.mode, self.log = scenario, mode, log
-        self.renderer = FrameRenderer(mode=mode)
-        calib = trial.calibration
-        self.mount = calib.mount(Mount())
-        self.yaw = calib.yaw
-        self.camera = TiltedCamera(
-            rng,
-            pitch=calib.pitch,
-            intrinsics=calib.intrinsics(CameraIntrinsics.default()),
-            layout=self.renderer.layout,
-            mount=self.mount,
-        )
-        self.receiver = Receiver(mode=mode)
-        self.shake = _Shake(scenario.camera.shake, rng)
-        self.fault_rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 11]))
-        self.screens: dict[int, np.ndarray] = {}
-        self.blank = self.renderer.static_frame.copy()
-
-    def _screen(self, msg: Any, limits: VelocityLimits) -> tuple[np.ndarray, int]:
-        if msg is None:
-            return self.blank, -1
-        if msg.seq not in self.screens:
-            default = self.mode is Mode.DEFAULT
-            packet = Packet(
-                v=float(np.clip(msg.v, -limits.v_max, limits.v_max)),
-                omega=float(np.clip(msg.omega, -limits.omega_max, limits.omega_max)),
-                seq=msg.seq % SEQ_MODULUS if default else None,
-                accel=msg.accel if default else (0, 0),
-            )
-            self.screens = {msg.seq: self.renderer.render(packet)}
-        return self.screens[msg.seq], msg.seq
-
-    def shoot(
-        self,
-        t: float,
-        msg: Any,
-        s_true: np.ndarray,
-        yaw_rate: float,
-        limits: VelocityLimits,
-        hook: Callable[[float, np.ndarray, RxResult], None] | None,
-    ) -> RxResult | None:
-        """Expose a frame at ``t`` and decode it; None if a fault took the frame away."""
-        screen, msg_id = self._screen(msg, limits)
-        sc = self.scenario
-        yaw_rate += self.shake.rate()
-        blur = self.camera.intrinsics.fx * abs(yaw_rate) * sc.camera.exposure
-        effects = CameraEffects(
-            defocus_sigma_px=0.5,
-            motion_blur_px=min(blur, 60.0),
-            motion_blur_angle=0.0,
-            noise_sigma=2.0,
-            jpeg_quality=90 if sc.camera.jpeg else None,
-        )
-        yaw = self.shake.angle() + self.yaw if self.yaw else self.shake.angle()
-        shot = self.camera.capture(screen, _camera_view(s_true, yaw, self.mount), effects, screen_id=msg_id)
-        active = [f for f in sc.faults if f.active(t)]
-        if any(f.kind == "dropout" for f in active) or any(
-            f.kind == "frame_drop" and self.fault_rng.random() < f.level for f in active
-        ):
-            return None  # a camera dropout or a dropped frame gives the follower nothing
-        image = _apply_faults(shot.image, shot.points, active, self.renderer.layout)
-        result = self.receiver.receive(image)
-        err = float(np.abs(result.points - shot.points).max()) if result.points is not None else math.nan
-        self.log.frames.append(
-            {
-                "t": t,
-                "ok": float(result.packet is not None),
-                "found": float(result.points is not None),
-                "tracked": float(result.tracked),
-                "point_err_px": err,
-                "blur_px": blur,
-                "rx_ms": result.timings.get("total", 0.0) * 1e3,
-            }
-        )
-        if hook is not None:
-            hook(t, image, result)
-        return result
 
 
 def _row(
@@ -297,6 +158,8 @@ def simulate(
     frame_hook: Callable[[float, np.ndarray, RxResult], None] | None = None,
     log: RunLog | None = None,
     robot: RobotModel | None = None,
+    adversary: Adversary | None = None,
+    key: LinkKey | None = None,
 ) -> RunLog:
     """Run one scenario in closed loop.
 
@@ -321,6 +184,10 @@ def simulate(
         log: A log to fill (the caller keeps what was recorded if the run is interrupted).
         robot: The physical robots (:meth:`RobotModel.turtlebot2` if None). The log's
             ``scenario`` is the scenario as the trial ran it (braking instant and start moved).
+        adversary: An attack staged in the world (a relay, a pasted matrix, a lying, looping
+            or frozen display), or None.
+        key: A link key shared by leader and follower (default mode): keyed frames, and the
+            follower takes poses only from authenticated screens.
 
     Returns:
         The run's log.
@@ -347,6 +214,7 @@ def simulate(
         "smoother": fs.smoother,
         "link_latency": scenario.t_tx + 0.5 / scenario.f_pub,
         "leader_rate": scenario.f_pub,
+        "authenticated": key is not None,
         "actuation_delay": 0.5 * CONTROL_DT + robot.follower_tau + robot.dead_time,
         "limits": limits,
     }
@@ -363,7 +231,7 @@ def simulate(
             **common,
         )
     mode = Mode.parse(config.link_mode)
-    eye = _Eye(scenario, mode, rng, trial, log)
+    eye = Eye(scenario, mode, rng, trial, log.frames, adversary, key)
     pipeline = DisplayPipeline(DisplaySettings(scenario.f_pub, scenario.t_tx, scenario.queue_size))
     brain = Follower(
         config,
@@ -418,12 +286,12 @@ def simulate(
             next_pub += pub_every
         if t >= next_frame - 1e-9:
             next_frame += frame_every
+            shown = eye.record(t, pipeline.shown(t + pipe_t0))  # what the leader's screen shows
             # decode a frame if the control step that first sees it comes before the next one arrives
             seen_at = _control_after(latency.arrival(t), next_control)
             if all_frames or latency.arrival(next_frame, 1) > seen_at + 1e-9:
-                s_true = relative_pose(leader_pose, follower_pose)
                 result = eye.shoot(
-                    t, pipeline.shown(t + pipe_t0), s_true, float(u_base[1]), limits, frame_hook
+                    t, shown, (leader_pose, follower_pose), float(u_base[1]), limits, frame_hook
                 )
                 if result is None:
                     latency.skip(t)
