@@ -26,6 +26,7 @@ if os.environ.get("OISAC_REQUIRE_ROS") == "1":
     import rospy  # noqa: F401 - a missing ROS fails here instead of skipping
 pytest.importorskip("rospy")
 
+from oisac.control.follower import Follower
 from oisac.ros.decode_worker import LatestWorker
 
 HERE = Path(__file__).parent
@@ -164,6 +165,8 @@ def test_follower_with_the_real_receiver_decodes_and_follows(ros_start):
     assert reports and max(d["packet_rate"] for d in reports) > 0.9
     assert sum(d["late"] for d in reports) == 0
     assert max(d["decode_ms_max"] for d in reports) < 500.0
+    if callable(getattr(Follower, "diagnostics", None)):  # the Follower's own, merged in
+        assert all(isinstance(d.get("follower"), dict) for d in reports)
 
 
 def test_latest_worker_keeps_the_newest_item_and_stops():
