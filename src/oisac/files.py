@@ -32,8 +32,8 @@ __all__ = [
     "read_image_bytes",
 ]
 
-#: Largest configuration file read (camera_info, scenario): 256 KiB (the shipped ones are < 1 KiB).
-MAX_CONFIG_BYTES = 256 << 10
+#: Largest configuration file read (camera_info, scenario): 64 KiB (the shipped ones are < 1 KiB).
+MAX_CONFIG_BYTES = 64 << 10
 #: Largest image file read: 64 MiB (a 4096 x 4096 uncompressed 24-bit BMP is 48 MiB).
 MAX_IMAGE_BYTES = 64 << 20
 #: Largest image decoded, pixels (4096 x 4096: 48 MiB as 8-bit BGR).

@@ -178,36 +178,32 @@ def _fs_to_py(node: Any) -> Any:
 MAX_CAMERA_DEPTH = 32
 
 
-def _where(event: yaml.Event) -> str:
-    mark = event.start_mark
-    return "" if mark is None else f"line {mark.line + 1}, column {mark.column + 1}"
-
-
-class _PlainLoader(yaml.SafeLoader):
-    """A YAML loader that refuses anchors and aliases (no "billion laughs") and deep nesting."""
-
-    _depth = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        event = self.peek_event()  # type: ignore[no-untyped-call]
-        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
-            raise yaml.YAMLError(f"YAML anchors and aliases are not allowed ({_where(event)})")
-        self._depth += 1
-        if self._depth > MAX_CAMERA_DEPTH:
-            raise yaml.YAMLError(f"nested over {MAX_CAMERA_DEPTH} levels deep ({_where(event)})")
-        try:
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
+# libyaml when PyYAML has it (ten times faster than the pure-Python parser), else pure Python.
+_YAML_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def _load_yaml(text: str) -> Any:
-    """Parse YAML with :class:`_PlainLoader` (plain data only)."""
-    loader = _PlainLoader(text)
-    try:
-        return loader.get_single_data()
-    finally:
-        loader.dispose()
+    """Parse YAML as plain data, refusing anchors, aliases and deep nesting.
+
+    A first pass over the parser's events refuses anchors and aliases (no "billion laughs")
+    and nesting over :data:`MAX_CAMERA_DEPTH` levels, before anything is composed.
+
+    Raises:
+        yaml.YAMLError: Not valid YAML, an anchor or alias, or nested too deeply.
+    """
+    depth = 0
+    for event in yaml.parse(text, Loader=_YAML_LOADER):
+        mark = event.start_mark
+        where = "" if mark is None else f" (line {mark.line + 1}, column {mark.column + 1})"
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+            raise yaml.YAMLError(f"YAML anchors and aliases are not allowed{where}")
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_CAMERA_DEPTH:
+                raise yaml.YAMLError(f"nested over {MAX_CAMERA_DEPTH} levels deep{where}")
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+    return yaml.load(text, Loader=_YAML_LOADER)  # a safe loader: plain data only
 
 
 def _read(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -374,7 +374,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file.
 
-    The file is read only if it is a regular file of at most 256 KiB
+    The file is read only if it is a regular file of at most 64 KiB
     (:data:`oisac.files.MAX_CONFIG_BYTES`).
 
     Raises:
