@@ -45,15 +45,21 @@ def facing_short_edges(
     shorts: set[tuple[int, int]],
     params: DetectorParams,
     counters: dict[str, int],
+    focus: np.ndarray | None = None,
 ) -> np.ndarray:
     """Pairs of short edges that can be a screen's left and right sides, (M, 4) indices.
 
     The two edges must be of similar length and direction, at a plausible distance apart for
-    a screen seen at up to about 70 degrees, with markers of similar size. Only the
-    ``params.max_short_edges`` largest edges are paired, all pairs at once.
+    a screen seen at up to about 70 degrees, with markers of similar size. Only
+    ``params.max_short_edges`` edges are paired, all pairs at once: the largest, or with a
+    ``focus`` point, the nearest it (the point moves from frame to frame).
     """
-    edges = np.array(sorted(shorts, key=lambda p: (-(sizes[p[0]] + sizes[p[1]]), p)), dtype=np.intp)
-    edges = edges.reshape(-1, 2)[: params.max_short_edges]
+    edges = np.array(sorted(shorts), dtype=np.intp).reshape(-1, 2)
+    if focus is None:
+        key = -(sizes[edges[:, 0]] + sizes[edges[:, 1]])
+    else:
+        key = np.hypot(*(0.5 * (centres[edges[:, 0]] + centres[edges[:, 1]]) - focus).T)
+    edges = edges[np.argsort(key, kind="stable")][: params.max_short_edges]
     n = len(edges)
     counters["edge_pairs"] = counters.get("edge_pairs", 0) + n * (n - 1) // 2
     if n < 2:

@@ -52,8 +52,8 @@ def find_candidates(
 
     Concentric contours (a nest of squares, or the two candidates one marker can give) keep
     at most ``params.max_per_nest`` members, and the cap prefers each nest's outermost member,
-    so that nests cannot fill the list. Beyond the cap, the largest half is kept and the rest
-    is a window that moves with ``rotation`` over the others: a fixed set of look-alikes
+    so that nests cannot fill the list. Beyond the cap, the largest quarter is kept and the
+    rest are those nearest a point that moves with ``rotation``: a fixed set of look-alikes
     cannot keep a smaller real marker out frame after frame.
 
     Args:
@@ -61,7 +61,8 @@ def find_candidates(
         block: Adaptive-threshold window, pixels (odd, >= 3).
         offset: ``(x, y)`` of the region's top-left corner in the full image.
         params: Tuning values and caps.
-        rotation: Which window of the candidates beyond the cap to keep (e.g. a frame count).
+        rotation: Where the candidates kept over the cap gather (e.g. a frame count; see
+            :func:`focus_point`).
         counters: Work counts to add to (``contours``, ``nests``, ``candidates``).
 
     Returns:
@@ -96,11 +97,20 @@ def find_candidates(
     ratio_core = areas[core] / np.maximum(areas, 1e-9)
     ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
     ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
-    depth = _nest_depth(contours, parent, ok, areas, p.nest_centre_tolerance)
+    boxes = _box_centres(contours)
+    depth = _nest_depth(boxes, parent, ok, areas, p.nest_centre_tolerance)
     ok &= depth < p.max_per_nest
-    # outermost members of each nest first, then by size; the cap on the per-contour calls
+    # outermost members of each nest first, then by size; over the candidate cap, the same
+    # choice as :func:`_cap` from box centres, so that the per-contour calls stay few
     picked = np.flatnonzero(ok)
     picked = picked[np.lexsort((-areas[picked], depth[picked]))][: p.max_nests_examined]
+    focus = focus_point(gray.shape, offset, rotation)
+    slack = p.max_candidates + p.max_candidates // 4  # some are refused one by one below
+    if picked.size > slack:
+        head, rest = picked[: p.max_candidates // 4], picked[p.max_candidates // 4 :]
+        box = boxes[rest] + np.asarray(offset, dtype=np.float64)
+        near = rest[np.argsort(np.hypot(*(box - focus).T), kind="stable")[: slack - head.size]]
+        picked = np.concatenate([head, near])
     if counters is not None:
         counters["contours"] = counters.get("contours", 0) + len(contours)
         counters["nests"] = counters.get("nests", 0) + int(picked.size)
@@ -122,39 +132,62 @@ def find_candidates(
             quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
         )
         found.append((int(depth[i]), cand))
-    kept = _cap(found, p.max_candidates, rotation)
+    kept = _cap(found, p.max_candidates, focus)
     if counters is not None:
         counters["candidates"] = counters.get("candidates", 0) + len(kept)
     return kept
 
 
-def _cap(found: list[tuple[int, MarkerCandidate]], cap: int, rotation: int) -> list[MarkerCandidate]:
+def _cap(found: list[tuple[int, MarkerCandidate]], cap: int, focus: np.ndarray) -> list[MarkerCandidate]:
     """At most ``cap`` candidates, largest first: nest heads before inner members, then size.
 
-    Over the cap, the first half is kept and the rest fills from a window over the others
-    that starts ``rotation`` windows further each time.
+    Over the cap, the first quarter is kept and the rest are the others nearest ``focus``, a
+    point that moves over the image from frame to frame (:func:`focus_point`): a disc of
+    candidates holds whole screens, which are compact, so a smaller real screen among many
+    larger look-alikes is in the list within a few frames.
     """
     found.sort(key=lambda dc: (dc[0], -dc[1].size))
     ranked = [c for _, c in found]
     if len(ranked) > cap:
-        head, rest = ranked[: cap // 2], ranked[cap // 2 :]
-        width = cap - len(head)
-        start = (rotation * width) % len(rest)
-        ranked = head + [rest[(start + k) % len(rest)] for k in range(width)]
+        head, rest = ranked[: cap // 4], ranked[cap // 4 :]
+        centres = np.array([c.centre for c in rest])
+        nearest = np.argsort(np.hypot(*(centres - focus).T), kind="stable")[: cap - len(head)]
+        ranked = head + [rest[k] for k in nearest.tolist()]
     ranked.sort(key=lambda c: -c.size)
     return ranked
 
 
+def focus_point(shape: tuple[int, ...], offset: tuple[int, int], rotation: int) -> np.ndarray:
+    """Where the candidates kept over a cap gather in frame ``rotation``: (2,) image pixels.
+
+    A Halton sequence over the searched region: it covers the region evenly, densely after
+    a few frames, whatever the region's size.
+    """
+    return np.array(
+        [offset[0] + _halton(rotation, 2) * shape[1], offset[1] + _halton(rotation, 3) * shape[0]]
+    )
+
+
+def _halton(index: int, base: int) -> float:
+    """The ``index``-th element of the van der Corput sequence in ``base``, in [0, 1)."""
+    out, scale, n = 0.0, 1.0 / base, max(index, 0) + 1
+    while n:
+        n, digit = divmod(n, base)
+        out += digit * scale
+        scale /= base
+    return out
+
+
 def _nest_depth(
-    contours: Sequence[np.ndarray], parent: np.ndarray, ok: np.ndarray, areas: np.ndarray, tolerance: float
+    centres: np.ndarray, parent: np.ndarray, ok: np.ndarray, areas: np.ndarray, tolerance: float
 ) -> np.ndarray:
     """For each contour, how many candidate contours (``ok``) enclose it concentrically.
 
     The nearest enclosing candidate of every contour is found by pointer doubling over the
     hierarchy (log of the depth in numpy steps, however deep a nest is); a candidate is in
-    its nest if its box centre is within ``tolerance`` outer sizes of the encloser's.
+    its nest if its box centre (``centres``, (N, 2)) is within ``tolerance`` outer sizes of
+    the encloser's.
     """
-    centres = _box_centres(contours)
     # nearest strict ancestor that is a candidate (or -1), by pointer doubling: a non-candidate
     # ancestor's own pointer stops at the same candidate
     up = parent.astype(np.intp).copy()
@@ -355,6 +388,7 @@ def find_screen(
     previous: np.ndarray | None = None,
     params: DetectorParams = DEFAULT_PARAMS,
     counters: dict[str, int] | None = None,
+    rotation: int = 0,
 ) -> list[tuple[MarkerCandidate, ...]]:
     """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
@@ -366,6 +400,8 @@ def find_screen(
         params: Tuning values and caps (``max_short_edges``, ``max_screen_pairs``).
         counters: Work counts to add to (``edges``, ``edge_pairs``, ``screens``,
             ``duplicate_checks``).
+        rotation: As for :func:`find_candidates`: over ``params.max_short_edges``, the edges
+            nearest the same moving point are kept.
 
     Returns:
         Candidates ``(A, B, C, D)``, best first (nearest ``previous``, else largest), distinct.
@@ -380,6 +416,7 @@ def find_screen(
         longs = [p for p, k in kinds.items() if k == layout.stripes_long]
         matchings = long_short_cycles(longs, shorts, params.max_screen_pairs)
     else:
-        matchings = facing_short_edges(centres, sizes, shorts, params, work)
+        focus = focus_point(gray.shape, (0, 0), rotation) if len(shorts) > params.max_short_edges else None
+        matchings = facing_short_edges(centres, sizes, shorts, params, work, focus)
     quads = rank_quads(centres, sizes, matchings, shorts, previous, params, work)
     return [tuple(cands[n] for n in q) for q in quads]

@@ -32,7 +32,9 @@ class DetectorParams:
     block_fraction_near: int = 20
     """Cold search, first pass: the threshold window is the image width over this (near screens)."""
     block_fraction_far: int = 80
-    """Cold search, second pass: the image width over this (far screens, one-module rings)."""
+    """Cold search, second pass: the image width over this (far screens, one-module rings).
+
+    In clutter (a pass over ``max_candidates``), one pass runs per image, in turn."""
     speckle_window: int = 9
     """Window of the speckle test, pixels."""
     speckle_density: float = 0.15
@@ -87,7 +89,7 @@ class DetectorParams:
     """Matched edge pairs (candidate screens) kept per pass for ordering and duplicate removal."""
     duplicate_tolerance: float = 0.25
     """Two screens are one when no corner differs by more than this many marker sizes."""
-    max_stripe_checks: int = 48
+    max_stripe_checks: int = 256
     """Distinct screens per pass whose stripes are checked (cheap, but look-alikes are many)."""
     max_quads: int = 12
     """Screens per pass that passed the stripe check and are ranked by their data area."""
@@ -108,6 +110,8 @@ class DetectorParams:
     """Screens per image whose packet is decoded (with a key: put to the MAC check)."""
     max_keyed_decodes: int = 4
     """With a key: copy decodings per image (each a forgery chance: the per-image bound)."""
+    max_decodes: int = 8
+    """Without a key: copy decodings per image (a cost cap: each tries Reed-Solomon 3 times)."""
     audit_every: int = 15
     """With a key, while tracking: every this many frames the whole image is searched too."""
 
@@ -132,6 +136,7 @@ class DetectorParams:
             "retrack_after",
             "max_screens",
             "max_keyed_decodes",
+            "max_decodes",
             "audit_every",
         ):
             value = getattr(self, name)

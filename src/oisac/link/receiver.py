@@ -36,6 +36,7 @@ from oisac.link.modulation import FftModem
 from oisac.link.packet import Mode, Packet, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import diagonal_centres, refine_rings, sample
+from oisac.link.scoring import data_scores, homographies, stripe_scores
 from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
@@ -199,6 +200,7 @@ class Receiver:
         self._since_full = 0  # images since the whole image was last searched
         self._failed = FailedScreens(self.params.failed_memory)
         self._track_fails = 0  # images in a row whose tracked screen did not decode
+        self._cluttered = False  # the last cold search had more candidates than the cap
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -251,7 +253,7 @@ class Receiver:
             )
         timings = {"gray": time.perf_counter() - t0}
         keyed = self.verifier is not None
-        budget = self.params.max_keyed_decodes if keyed else 1 << 30
+        budget = self.params.max_keyed_decodes if keyed else self.params.max_decodes
         tracking = self._rings is not None or self._last is not None
         state = _Image(
             [budget], {}, audit=keyed and tracking and self._since_full + 1 >= self.params.audit_every
@@ -400,21 +402,27 @@ class Receiver:
             if roi.shape[0] < 8 or roi.shape[1] < 8:
                 return
             blocks = [max(7, int(0.6 * self._last_size) | 1)]
-        for block in blocks:
+        for n, block in enumerate(blocks):
             if not more():
                 return
             t = time.perf_counter()
-            cands = find_candidates(roi, block, (x0, y0), p, self._frame, state.counters)
+            rotation = len(blocks) * self._frame + n  # each pass and frame gathers elsewhere
+            cands = find_candidates(roi, block, (x0, y0), p, rotation, state.counters)
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
+            if window is None and len(cands) >= p.max_candidates:
+                self._cluttered = True
+                state.counters["cluttered"] = 1
             t = time.perf_counter()
-            for found in self._match(gray, cands, window is not None, state):
+            for found in self._match(gray, cands, window is not None, state, rotation):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+            if self._cluttered:
+                return  # degraded mode from this pass on
 
     def _match(
-        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, state: _Image
+        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, state: _Image, rotation: int
     ) -> Iterator[_Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
@@ -429,31 +437,27 @@ class Receiver:
             near = _nearest_quad(cands, self._last, self._last_size, p)
             quads = [near] if near is not None else []
         else:
-            quads = find_screen(gray, cands, self.layout, self._last, p, state.counters)
+            quads = find_screen(gray, cands, self.layout, self._last, p, state.counters, rotation)
             quads = self._fresh_first(quads)
-        checked: list[tuple[tuple[int, float], tuple[MarkerCandidate, ...], np.ndarray, float]] = []
-        by_data = self.mode is Mode.DEFAULT and not self.layout.stripes_long and len(quads) > 1
-        for quad in rotate(quads, p.max_stripe_checks, self._frame):
-            if len(checked) >= p.max_quads:
-                break
-            coarse = np.array([c.centre for c in quad])
-            # the stages can find one screen again: checking it twice tells nothing new
-            size = float(np.mean([c.size for c in quad]))
-            if any(np.abs(coarse - t).max() < p.duplicate_tolerance * size for t in state.tried):
-                continue
-            state.counters["quads"] = state.counters.get("quads", 0) + 1
-            hom = self._homography(coarse)
-            if stripe_score(gray, hom, self.layout, self._warp(), p) < p.min_stripe_score:
-                continue
+        quads = rotate(quads, p.max_stripe_checks, rotation)
+        # the stages can find one screen again: checking it twice tells nothing new
+        quads = [q for q in quads if not self._was_tried(q, state.tried)]
+        if not quads:
+            return
+        coarse = np.array([[c.centre for c in q] for q in quads])
+        state.counters["quads"] = state.counters.get("quads", 0) + len(quads)
+        hom = self._homographies(coarse)
+        ok = np.flatnonzero(stripe_scores(gray, hom, self.layout, p, self._warp()) >= p.min_stripe_score)
+        if ok.size > 1 and self.mode is Mode.DEFAULT and not self.layout.stripes_long:
             # without long-edge stripes, the sides of two neighbouring screens also make a
             # quadruple, whose inside is the gap between them: real data is black and white,
             # in cells of one level each, and its copies alike
-            rank = self._data_rank(gray, hom) if by_data else (0, 0.0)
-            checked.append((rank, quad, coarse, size))
-        if by_data:
-            checked.sort(key=lambda item: (-item[0][0], -item[0][1]))
-        for _, quad, coarse, size in checked:
-            points, rings = coarse, None
+            alike, data = data_scores(gray, hom[ok], self._sample_screen, self.layout.copies, p, self._warp())
+            ok = ok[np.lexsort((-data, ~alike))]
+        for n in ok[: p.max_quads].tolist():
+            quad = quads[n]
+            points, rings = coarse[n], None
+            size = float(np.mean([c.size for c in quad]))
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
                 state.counters["refines"] = state.counters.get("refines", 0) + 1
@@ -462,6 +466,19 @@ class Receiver:
                     points = diagonal_centres(rings)
             yield _Found(points, self._homography(points), rings, size, tracked=tracking)
 
+    def _was_tried(self, quad: tuple[MarkerCandidate, ...], tried: list[np.ndarray]) -> bool:
+        """Whether a screen decoded earlier in this image is at this quadruple."""
+        coarse = np.array([c.centre for c in quad])
+        size = float(np.mean([c.size for c in quad]))
+        return any(np.abs(coarse - t).max() < self.params.duplicate_tolerance * size for t in tried)
+
+    def _homographies(self, points: np.ndarray) -> np.ndarray:
+        """(M, 3, 3) homographies of (M, 4, 2) marker centres (see :meth:`_homography`)."""
+        ideal = points
+        if self.intrinsics is not None:
+            ideal = self.intrinsics.undistort_points(points.reshape(-1, 2)).reshape(points.shape)
+        return homographies(self.layout.marker_centres_px, ideal)
+
     def _fresh_first(self, quads: list[tuple[MarkerCandidate, ...]]) -> list[tuple[MarkerCandidate, ...]]:
         """The quadruples in rank order, those near a recent failure after the others."""
         if len(quads) < 2:
@@ -469,28 +486,6 @@ class Receiver:
         centres = np.array([[c.centre for c in q] for q in quads]).mean(axis=1)
         sizes = np.array([np.mean([c.size for c in q]) for q in quads])
         return [quads[n] for n in self._failed.order(centres, sizes)]
-
-    def _data_rank(self, gray: np.ndarray, homography: np.ndarray) -> tuple[int, float]:
-        """How much the data area looks like data: (copies alike, spread times cell uniformity).
-
-        Spread: white-black spread of the cells' means (half the cells are white). Uniformity:
-        the share of the sub-samples' variance that lies between cells (a real cell is one
-        level; the gap between two screens, or a tiled wall, is not cut into such cells).
-        """
-        sub = self._cell_means(gray, homography, self._sample_screen).reshape(-1, 9)
-        means = sub.mean(axis=1)
-        values = np.sort(means)
-        half = values.size // 2
-        spread = float(values[half:].mean() - values[:half].mean())
-        total = float(sub.var())
-        uniform = float(means.var()) / total if total > 0 else 0.0
-        alike = 0
-        copies = self.layout.copies
-        if copies > 1:
-            cells = (means > 0.5 * (values[half:].mean() + values[:half].mean())).reshape(copies, -1)
-            agree = float((cells == cells[0]).all(axis=0).mean())
-            alike = int(agree >= self.params.min_copy_agreement)
-        return alike, spread * uniform
 
     def _cell_means(self, gray: np.ndarray, homography: np.ndarray, screen_pts: np.ndarray) -> np.ndarray:
         """Grey values at screen points, through the homography (and the lens), as float64."""

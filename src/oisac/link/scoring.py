@@ -1,0 +1,119 @@
+"""Checking many candidate screens at once: homographies, stripes and data areas in numpy.
+
+A wall of look-alikes gives hundreds of candidate screens; checking them one at a time costs
+a Python round trip each. Here every screen's homography comes from one batched solve, and
+every sample point of every screen from one bilinear sampling call, so that all screens of a
+pass can be ranked and only the best few are refined and decoded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from oisac.link.layout import ScreenLayout
+from oisac.link.params import DetectorParams
+from oisac.link.refine import sample
+
+__all__ = ["data_scores", "homographies", "stripe_scores"]
+
+Warp = Callable[[np.ndarray], np.ndarray]
+
+
+def homographies(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """(M, 3, 3) homographies taking the (4, 2) ``src`` points to each of (M, 4, 2) ``dst``.
+
+    The direct linear transform with h33 = 1, one batched 8 x 8 solve (as
+    ``cv2.getPerspectiveTransform`` does per screen). Degenerate rows give NaN.
+    """
+    m = len(dst)
+    x, y = src[:, 0], src[:, 1]
+    u, v = dst[..., 0], dst[..., 1]  # (M, 4)
+    a = np.zeros((m, 8, 8))
+    one, zero = np.ones(4), np.zeros(4)
+    a[:, 0::2, :] = np.stack([x, y, one, zero, zero, zero, np.zeros(4), np.zeros(4)], axis=1)[None]
+    a[:, 1::2, :] = np.stack([zero, zero, zero, x, y, one, np.zeros(4), np.zeros(4)], axis=1)[None]
+    a[:, 0::2, 6], a[:, 0::2, 7] = -u * x, -u * y
+    a[:, 1::2, 6], a[:, 1::2, 7] = -v * x, -v * y
+    b = np.empty((m, 8))
+    b[:, 0::2], b[:, 1::2] = u, v
+    h = np.full((m, 9), np.nan)
+    ok = np.abs(np.linalg.det(a)) > 1e-12
+    if ok.any():
+        h[ok, :8] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+        h[ok, 8] = 1.0
+    return h.reshape(m, 3, 3)
+
+
+def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(M, P, 2) images of (P, 2) screen points through (M, 3, 3) homographies."""
+    p = np.concatenate([pts, np.ones((len(pts), 1))], axis=1)  # (P, 3)
+    q = np.matmul(p[None], hom.transpose(0, 2, 1))  # (M, P, 3)
+    w = q[..., 2:3]
+    w = np.where(np.abs(w) < 1e-12, np.nan, w)
+    return np.asarray(q[..., :2] / w, dtype=np.float64)
+
+
+def _sample_all(gray: np.ndarray, pts: np.ndarray, warp: Warp | None) -> np.ndarray:
+    """Grey values at (M, P, 2) ideal pixels, (M, P); points off the image (or NaN) read 0."""
+    m, n = pts.shape[:2]
+    flat = pts.reshape(-1, 2)
+    if warp is not None:
+        flat = warp(flat)
+    flat = np.nan_to_num(flat, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    return sample(gray, flat).reshape(m, n)
+
+
+def stripe_scores(
+    gray: np.ndarray, hom: np.ndarray, layout: ScreenLayout, params: DetectorParams, warp: Warp | None = None
+) -> np.ndarray:
+    """(M,) fraction of stripe and quiet-zone neighbours in the layout's brightness order.
+
+    As :func:`~oisac.link.markers.stripe_score` for each of (M, 3, 3) screen-to-ideal-image
+    homographies: 0 where the stripes have less than ``params.stripe_contrast``.
+    """
+    screen, white, prev, nxt = layout.stripe_samples
+    values = _sample_all(gray, _project(hom, screen), warp)
+    contrast = values[:, white].mean(axis=1) - values[:, ~white].mean(axis=1)
+    rises = (values[:, nxt] - values[:, prev]) * np.where(white[nxt], 1.0, -1.0)
+    return np.asarray(np.where(contrast >= params.stripe_contrast, (rises > 0).mean(axis=1), 0.0))
+
+
+def data_scores(
+    gray: np.ndarray,
+    hom: np.ndarray,
+    cell_samples: np.ndarray,
+    copies: int,
+    params: DetectorParams,
+    warp: Warp | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """How much each screen's data area looks like data: ``(alike, score)``, both (M,).
+
+    Args:
+        gray: (H, W) uint8 image.
+        hom: (M, 3, 3) homographies from screen pixels to ideal image pixels.
+        cell_samples: (cells * 9, 2) screen points, nine sub-samples per data cell, cell-major.
+        copies: Copies of the packet stacked in the matrix (1: no copy check).
+        params: ``min_copy_agreement``.
+        warp: Optional map of ideal to raw pixels (lens distortion).
+
+    Returns:
+        ``alike``: the copies' cells agree; ``score``: white-black spread of the cells times
+        the share of their sub-samples' variance that lies between cells (a real cell is one
+        level; the gap between two screens, or a tiled wall, is not cut into such cells).
+    """
+    m = len(hom)
+    sub = _sample_all(gray, _project(hom, cell_samples), warp).reshape(m, -1, 9)
+    means = sub.mean(axis=2)  # (M, cells)
+    ordered = np.sort(means, axis=1)
+    half = ordered.shape[1] // 2
+    hi, lo = ordered[:, half:].mean(axis=1), ordered[:, :half].mean(axis=1)
+    total = sub.reshape(m, -1).var(axis=1)
+    uniform = np.where(total > 0, means.var(axis=1) / np.maximum(total, 1e-12), 0.0)
+    alike = np.zeros(m, dtype=bool)
+    if copies > 1:
+        cells = (means > 0.5 * (hi + lo)[:, None]).reshape(m, copies, -1)
+        agree = (cells == cells[:, :1]).all(axis=1).mean(axis=1)
+        alike = agree >= params.min_copy_agreement
+    return alike, np.asarray((hi - lo) * uniform)
