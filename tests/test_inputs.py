@@ -220,9 +220,10 @@ def test_huge_files_are_refused_unread(tmp_path, role):
     assert peak < MEMORY_LIMIT
 
 
+@pytest.mark.parametrize("levels", [100_000, 30_000])
 @pytest.mark.parametrize("fmt", ["yaml", "opencv-yaml", "toml"])
-def test_deep_nesting_is_a_one_line_error(tmp_path, fmt):
-    deep = "[" * 100_000 + "]" * 100_000
+def test_deep_nesting_is_a_one_line_error(tmp_path, fmt, levels):
+    deep = "[" * levels + "]" * levels
     if fmt == "toml":
         path = tmp_path / "deep.toml"
         path.write_text(f"a = {deep}\n")
@@ -233,8 +234,11 @@ def test_deep_nesting_is_a_one_line_error(tmp_path, fmt):
         args = ["decode", str(_image(tmp_path)), "--camera", str(path)]
     code, err, peak = _child(args, tmp_path)
     assert code != 0
-    line = _one_line(err, "deep.")
-    assert "nest" in line.lower()
+    line = _one_line(err, str(path)).replace(str(path), "<file>")
+    if path.stat().st_size > MAX_CONFIG_BYTES:  # the red team's 100000 levels: refused unread
+        assert "over the limit" in line
+    else:  # under the size limit: refused by the parser's nesting limit, or caught RecursionError
+        assert "nested" in line.lower()
     assert peak < MEMORY_LIMIT
 
 
@@ -443,3 +447,21 @@ def test_camera_files_still_load_and_refuse_anchors(tmp_path):
     (tmp_path / "big.yaml").write_text(text + "#" * MAX_CONFIG_BYTES)
     with pytest.raises(ConfigError, match="over the limit"):
         load_camera_info(tmp_path / "big.yaml")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["frame", "--v", "0", "--omega", "0", "--seq", "2**70", "-o", "x.png"],
+        ["frame", "--v", "0", "--omega", "0", "--seq", "9" * 5000, "-o", "x.png"],
+        ["run", "straight", "--robot", "nope"],
+        ["run", "straight", "--seed", "one"],
+        ["nope"],
+        [],
+    ],
+)
+def test_argument_errors_are_one_line(capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    _one_line(capsys.readouterr().err, "error", "--help")

@@ -13,7 +13,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NoReturn, TextIO
 
 import cv2
 import numpy as np
@@ -331,8 +331,16 @@ def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") 
     return subprocess.call(args, env=ros_environment())
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``oisac run: error: ...``), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print one bounded line naming the problem, and exit with code 2."""
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
+    p = _Parser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser("frame", help="render the screen frame for one packet")
@@ -516,6 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OisacError as err:
         print(f"oisac: error: {one_line(str(err))}", file=sys.stderr)
         return 2
+    except OSError as err:  # an input or output failing after the checks (a full disk, ...)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"oisac: error: {one_line(where + (err.strerror or str(err)))}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
