@@ -110,7 +110,7 @@ class DetectorParams:
     """Screens per image whose packet is decoded (with a key: put to the MAC check)."""
     max_keyed_decodes: int = 4
     """With a key: copy decodings per image (each a forgery chance: the per-image bound)."""
-    max_decodes: int = 8
+    max_decodes: int = 4
     """Without a key: copy decodings per image (a cost cap: each tries Reed-Solomon 3 times)."""
     audit_every: int = 15
     """With a key, while tracking: every this many frames the whole image is searched too."""

@@ -319,8 +319,16 @@ class Receiver:
         else:
             primary, sightings = state.found[0], ()
         found, result, _ = primary
-        self._last, self._rings, self._last_size = found.points, found.rings, found.size
         self._track_fails = 0 if result.packet is not None else self._track_fails + 1
+        self._last, self._rings, self._last_size = found.points, found.rings, found.size
+        if (
+            self.verifier is not None
+            and not good
+            and (not found.tracked or self._track_fails >= self.params.retrack_after)
+        ):
+            # with a key, only an authenticated screen is worth following: a look-alike found
+            # cold would spend the next image's budget first
+            self._last = self._rings = None
         return replace(result, timings=timings, sightings=sightings, counters=state.counters)
 
     def _screens(

@@ -1,0 +1,146 @@
+"""Decode time of crafted clutter against the median of normal frames (issue 13's goal: <= 3x).
+
+Normal frames: the leader at random poses (0.5 to 3 m, +-60 degrees) over the camera model's
+cluttered backgrounds (photographs and look-alike distractors) with randomised effects, cold
+search each (the receiver's expensive path), as ``bench_fuzz.py``'s kind-0 frames.
+
+Crafted frames (:mod:`oisac.link.crafted`), each with the real leader in view at 1.6 m and
+alone: the tiled wall of screens sharing markers, 39 nests of squares, four posters. Each is a
+video of ``--frames`` images (the receiver keeps its state: rotation and look-alike memory);
+the table gives the median and the worst image, the frame the leader was first decoded in,
+and the worst image with a cold receiver (a new one for each image).
+
+Each image is timed ``--repeats`` times on copies of the receiver and the least time is kept,
+so that other processes on a shared machine do not count. OpenCV runs on one thread.
+
+Run:  python benchmarks/bench_crafted.py [--normal 300] [--frames 30] [--repeats 5] [--markdown FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench_link import machine
+from oisac.link import crafted
+from oisac.link.auth import LinkKey
+from oisac.link.packet import Packet
+from oisac.link.receiver import Receiver, RxResult
+from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.geometry import RelativePose
+from oisac.sim.backgrounds import BackgroundBank
+from oisac.sim.camera_model import CameraEffects, CameraModel
+
+KEY = LinkKey(bytes(range(32)))
+
+
+def _timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult, Receiver]:
+    """Least time of ``repeats`` decodes of ``img`` by copies of ``rx``; the state after one."""
+    best, result, after = math.inf, None, rx
+    for _ in range(repeats):
+        trial = copy.deepcopy(rx)
+        t0 = time.perf_counter()
+        r = trial.receive(img)
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, result, after = dt, r, trial
+    assert result is not None
+    return best, result, after
+
+
+def normal_median(frames: int, repeats: int, seed: int, keyed: bool) -> float:
+    """Median cold decode time of normal frames, seconds."""
+    rng = np.random.default_rng(seed)
+    tx = FrameRenderer(key=KEY, counter=1) if keyed else FrameRenderer()
+    cam = CameraModel(rng, layout=tx.layout, backgrounds=BackgroundBank(rng))
+    times = []
+    for k in range(frames):
+        sent = Packet(float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.2, 0.2)), k % 4096)
+        pose = RelativePose.from_screen_distance(
+            float(rng.uniform(0.5, 3.0)), math.radians(float(rng.uniform(-60, 60)))
+        )
+        img = cam.capture(tx.render(sent), pose, CameraEffects.randomised(rng)).image
+        rx = Receiver(key=KEY) if keyed else Receiver()
+        times.append(_timed(rx, img, repeats)[0])
+    return float(np.median(times))
+
+
+def crafted_video(
+    background: np.ndarray, leader: bool, frames: int, repeats: int, keyed: bool
+) -> dict[str, float]:
+    """Times of a video of one crafted background, with or without the leader in view."""
+    tx = FrameRenderer(key=KEY, counter=1) if keyed else FrameRenderer()
+    cam = CameraModel(np.random.default_rng(1), layout=tx.layout)
+    pose = RelativePose.from_screen_distance(1.6, math.radians(10))
+    effects = CameraEffects(noise_sigma=1.0, jpeg_quality=None)
+    rx = Receiver(key=KEY) if keyed else Receiver()
+    times, cold, first = [], [], math.nan
+    for k in range(frames):
+        if leader:
+            shot = cam.capture(tx.render(Packet(0.2, 0.0, k % 4096)), pose, effects, background=background)
+            img, truth = shot.image, shot.points
+        else:
+            img, truth = background, None
+        dt, r, rx = _timed(rx, img, repeats)
+        times.append(dt)
+        cold.append(_timed(Receiver(key=KEY) if keyed else Receiver(), img, repeats)[0])
+        ok = r.packet is not None and truth is not None and float(np.abs(r.points - truth).max()) < 1.0
+        if ok and math.isnan(first):
+            first = k
+    return {"median": float(np.median(times)), "worst": max(times), "cold_worst": max(cold), "first": first}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--normal", type=int, default=300, help="normal frames for the median")
+    ap.add_argument("--frames", type=int, default=30, help="images per crafted video")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--markdown", type=Path, help="also write the table to this file")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    scenes: dict[str, Callable[[], np.ndarray]] = {
+        "tiled screens sharing markers": crafted.tiled_screens,
+        "39 nests of squares": crafted.nested_squares,
+        "4 posters with random data": lambda: crafted.posters(np.random.default_rng(2)),
+    }
+    lines = [
+        f"Machine: {machine()} (set to 1 for this run)",
+        f"Normal frames: {args.normal}; crafted videos: {args.frames} images; each image the least of "
+        f"{args.repeats} timings; ms.",
+        "",
+        "| receiver | frame | with the leader | median | worst | worst / normal median (goal <= 3) "
+        "| cold worst / normal median | leader decoded from image |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for keyed in (False, True):
+        name = "keyed" if keyed else "no key"
+        med = normal_median(args.normal, args.repeats, args.seed, keyed)
+        lines.append(f"| {name} | normal (median of {args.normal}) | yes | {med * 1e3:.2f} | | 1.0 | | |")
+        for scene, make in scenes.items():
+            for leader in (True, False):
+                res = crafted_video(make(), leader, args.frames, args.repeats, keyed)
+                first = "-" if math.isnan(res["first"]) else f"{int(res['first'])}"
+                lines.append(
+                    f"| {name} | {scene} | {'yes' if leader else 'no'} | {res['median'] * 1e3:.2f} "
+                    f"| {res['worst'] * 1e3:.2f} | {res['worst'] / med:.1f} | {res['cold_worst'] / med:.1f} "
+                    f"| {first if leader else 'n/a'} |"
+                )
+            print("\n".join(lines[-2:]), flush=True)
+    text = "\n".join(lines)
+    print(text)
+    if args.markdown:
+        args.markdown.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
