@@ -2,7 +2,7 @@
 
 A scenario file (see ``scenarios/`` in the repository, or :func:`builtin_scenarios`)::
 
-    name = "circle"
+    name = "circle"                 # a plain file name: letters, digits, . _ - (not starting with .)
     duration = 60.0                 # s
     s0 = [1.25, -0.3, 0.0]          # initial leader pose in F: x (m), y (m), gamma (rad)
     start = "rest"                  # optional: "rest", or "formation" (both robots already moving)
