@@ -8,11 +8,16 @@ sorts screens by the markers they are made of (n log n) instead of comparing eve
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from oisac.link.params import DetectorParams
 
-__all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "rank_quads"]
+if TYPE_CHECKING:
+    from oisac.link.markers import MarkerCandidate
+
+__all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "nearest_quad", "rank_quads"]
 
 
 def long_short_cycles(longs: list[tuple[int, int]], shorts: set[tuple[int, int]], cap: int) -> np.ndarray:
@@ -154,3 +159,22 @@ def _order_quads(pts: np.ndarray) -> np.ndarray:
     cross = d[..., 0] * np.roll(d[..., 1], -1, axis=1) - d[..., 1] * np.roll(d[..., 0], -1, axis=1)
     convex = ((cross > 0).all(axis=1)) | ((cross < 0).all(axis=1))
     return np.where(convex[:, None], order, -1)
+
+
+def nearest_quad(
+    cands: list[MarkerCandidate], last: np.ndarray, last_size: float, params: DetectorParams
+) -> tuple[MarkerCandidate, ...] | None:
+    """The candidate nearest each last point, if every one is near and of a similar size."""
+    quad = []
+    lo, hi = params.track_size_ratio
+    for p in last:
+        best = min(cands, key=lambda c: float(np.hypot(*(c.centre - p))))
+        if (
+            np.hypot(*(best.centre - p)) > params.track_reach * last_size
+            or not lo < best.size / last_size < hi
+        ):
+            return None
+        quad.append(best)
+    if len({id(c) for c in quad}) < 4:
+        return None
+    return tuple(quad)

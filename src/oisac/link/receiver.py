@@ -19,12 +19,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Literal
 
 import cv2
 import numpy as np
 
 from oisac.errors import DecodeError, InputError
+from oisac.link.assembly import nearest_quad
 from oisac.link.auth import FreshnessVerifier, LinkKey
 from oisac.link.codec import decode_paper
 from oisac.link.copies import CopyDecoder
@@ -33,78 +33,21 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.markers import MarkerCandidate, find_candidates, find_screen, stripe_score
 from oisac.link.memory import FailedScreens, rotate
 from oisac.link.modulation import FftModem
-from oisac.link.packet import Mode, Packet, VelocityLimits
+from oisac.link.packet import Mode, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
-from oisac.link.refine import diagonal_centres, refine_rings, sample
-from oisac.link.scoring import data_scores, homographies, stripe_scores
+from oisac.link.refine import diagonal_centres, sample
+from oisac.link.results import RxResult, RxStatus, Sighting
+from oisac.link.rings import settle_rings
+from oisac.link.scoring import cell_samples, data_scores, homographies, stripe_scores
 from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
-
-RxStatus = Literal["ok", "no_markers", "bad_packet"]
 
 #: Screens per image whose packet is decoded (with a key: put to the MAC check).
 MAX_KEYED_SCREENS = DEFAULT_PARAMS.max_screens
 #: With a key, copy decodings (combined or single copies, each up to 3 Reed-Solomon tries and
 #: 2 counters at the MAC check) per image: the per-image forgery bound is this many times one's.
 MAX_KEYED_DECODES = DEFAULT_PARAMS.max_keyed_decodes
-# profile extent of the ring fits that follow the first, modules either side of the ring's
-# centre line: the ring and the middle of its dark neighbours (a narrower window sees no dark
-# when blur or a blooming white spreads the ring)
-_SETTLE_RANGE = (-1.0, 1.0)
-_SETTLED = 0.1  # ring fits are settled when no corner moves by more than this, in modules
-_SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
-
-
-@dataclass(frozen=True)
-class Sighting:
-    """One screen whose packet decoded (authenticated, with a key) in an image.
-
-    Attributes:
-        points: (4, 2) marker centres A, B, C, D, raw image pixels.
-        packet: The decoded packet.
-        counter: The full authenticated counter with a key, None without.
-        tracked: Found in the tracking window.
-    """
-
-    points: np.ndarray  # (4, 2) marker centres A, B, C, D, raw image pixels
-    packet: Packet
-    counter: int | None  # the full authenticated counter with a key, None without
-    tracked: bool  # found in the tracking window
-
-
-@dataclass(frozen=True)
-class RxResult:
-    """What the receiver got from one image.
-
-    Attributes:
-        status: ``ok``, ``no_markers`` or ``bad_packet``.
-        points: (4, 2) marker centres A, B, C, D in raw image pixels, or None.
-        packet: The accepted packet, or None.
-        reason: Why there is no packet (empty when ``ok``).
-        timings: Seconds spent per stage (``gray``, ``follow`` (re-fitting last frame's
-            markers), ``search`` (binarise and contours), ``match``, ``demodulate``,
-            ``decode``, ``total``).
-        tracked: The screen was found in the tracking window.
-        contrast: White-black spread of the data cells in grey levels (0 if not decoded).
-        sightings: Every screen of the image whose packet decoded, the primary one (this
-            result's ``points`` and ``packet``: with a key, the newest counter) first.
-        counters: Work done on the image: ``contours``, ``nests`` (contours examined one by
-            one), ``candidates``, ``edges``, ``edge_pairs``, ``screens`` (assembled),
-            ``duplicate_checks``, ``quads`` (stripe-checked), ``refines``, ``decoded``
-            (screens decoded), ``copy_decodes`` (decodings of copies), ``audit`` (1 if the
-            whole image was audited while tracking).
-    """
-
-    status: RxStatus
-    points: np.ndarray | None
-    packet: Packet | None
-    reason: str = ""
-    timings: dict[str, float] = field(default_factory=dict)
-    tracked: bool = False
-    contrast: float = 0.0
-    sightings: tuple[Sighting, ...] = ()
-    counters: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -118,25 +61,6 @@ class _Found:
     tracked: bool
 
 
-def _nearest_quad(
-    cands: list[MarkerCandidate], last: np.ndarray, last_size: float, params: DetectorParams
-) -> tuple[MarkerCandidate, ...] | None:
-    """The candidate nearest each last point, if every one is near and of a similar size."""
-    quad = []
-    lo, hi = params.track_size_ratio
-    for p in last:
-        best = min(cands, key=lambda c: float(np.hypot(*(c.centre - p))))
-        if (
-            np.hypot(*(best.centre - p)) > params.track_reach * last_size
-            or not lo < best.size / last_size < hi
-        ):
-            return None
-        quad.append(best)
-    if len({id(c) for c in quad}) < 4:
-        return None
-    return tuple(quad)
-
-
 @dataclass
 class _Image:
     """Book-keeping of one image's search: what was decoded, what is left, how much work."""
@@ -148,6 +72,7 @@ class _Image:
     full: bool = False  # the whole image was searched
     decoded: bool = False  # a packet was accepted
     found: list[tuple[_Found, RxResult, int | None]] = field(default_factory=list)
+    cells: dict[int, np.ndarray | None] = field(default_factory=dict)  # decoded screens' cells
 
 
 class Receiver:
@@ -191,7 +116,8 @@ class Receiver:
         self.intrinsics = intrinsics
         self._copies = CopyDecoder(self.layout, self.limits, self.verifier)
         self._fft = FftModem()
-        self._sample_screen = self._sample_points()
+        n = (self.layout.cells_x, self.layout.rows_total) if self.mode is Mode.DEFAULT else (self._fft.n,) * 2
+        self._sample_screen = cell_samples(self.layout.data_rect_px, *n)
         self._cell_centres = self._sample_screen[4::9]  # the middle sub-sample of each cell
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
@@ -205,22 +131,6 @@ class Receiver:
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
         self._last = self._rings = None
-
-    def _sample_points(self) -> np.ndarray:
-        lay = self.layout
-        x0, y0, x1, y1 = lay.data_rect_px
-        if self.mode is Mode.DEFAULT:
-            nx, ny = lay.cells_x, lay.rows_total
-        else:
-            nx = ny = self._fft.n
-        cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
-        cx = x0 + (np.arange(nx) + 0.5) * cw
-        cy = y0 + (np.arange(ny) + 0.5) * ch
-        # (ny, nx, 3, 3) sub-samples, flattened cell-major
-        gx = cx[None, :, None, None] + _SUB[None, None, None, :] * cw
-        gy = cy[:, None, None, None] + _SUB[None, None, :, None] * ch
-        gx, gy = np.broadcast_arrays(gx, gy)
-        return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
     def _warp(self) -> Callable[[np.ndarray], np.ndarray] | None:
         if self.intrinsics is not None and self.intrinsics.has_distortion:
@@ -287,6 +197,8 @@ class Receiver:
                 counter = self.verifier.pending[-1]
             state.found.append((found, result, counter))
             state.decoded |= result.packet is not None
+            if result.packet is not None:
+                state.cells[len(state.found) - 1] = self._copies.last_cells
             if result.packet is None:
                 self._failed.add(found.points, found.size, self._frame)
                 self._copies.last_cells = before
@@ -309,7 +221,9 @@ class Receiver:
                 n, (found, _, counter) = item
                 return (-1 if counter is None else counter, int(found.tracked), -n)
 
-            primary = max(good, key=rank)[1]
+            best = max(good, key=rank)
+            primary = best[1]
+            self._copies.last_cells = state.cells[best[0]]  # a blend is re-read against it
             others = [f for _, f in good if f is not primary]
             sightings = tuple(
                 Sighting(f.points, r.packet, c, f.tracked)
@@ -442,7 +356,7 @@ class Receiver:
             return
         p = self.params
         if tracking and self._last is not None:
-            near = _nearest_quad(cands, self._last, self._last_size, p)
+            near = nearest_quad(cands, self._last, self._last_size, p)
             quads = [near] if near is not None else []
         else:
             quads = find_screen(gray, cands, self.layout, self._last, p, state.counters, rotation)
@@ -504,26 +418,8 @@ class Receiver:
         return np.asarray(sample(gray, pts), dtype=np.float64)
 
     def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
-        """Ring centre lines of the four markers, or None if any is unclear or does not settle.
-
-        A first pass over ``s_range`` finds the rings; passes centred on them repeat until no
-        corner moves by more than ``_SETTLED`` of a module (a window that held only part of a
-        ring pulls the fit towards its old place).
-        """
-        modules = self.layout.marker_modules
-        rings, ok = refine_rings(gray, quads, modules, s_range)
-        # a ring that has not moved from the given rectangle was fitted in a centred window
-        moved = float(np.abs(rings - quads).max())
-        for _ in range(5):
-            if not ok.all():
-                return None
-            module = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2).min() / modules
-            if moved < _SETTLED * module:
-                return rings
-            new, ok = refine_rings(gray, rings, modules, _SETTLE_RANGE)
-            moved = float(np.abs(new - rings).max())
-            rings = new
-        return None
+        """Settled ring centre lines of the four markers (see :func:`~oisac.link.rings.settle_rings`)."""
+        return settle_rings(gray, quads, self.layout.marker_modules, s_range)
 
     def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> _Found | None:
         """Re-fit last frame's rings in place: no contours at all while the screen is steady."""

@@ -16,7 +16,29 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.params import DetectorParams
 from oisac.link.refine import sample
 
-__all__ = ["data_scores", "homographies", "stripe_scores"]
+__all__ = ["cell_samples", "data_scores", "homographies", "stripe_scores"]
+
+_SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
+
+
+def cell_samples(rect: tuple[float, float, float, float], nx: int, ny: int) -> np.ndarray:
+    """(ny * nx * 9, 2) screen points: nine sub-samples of each cell of a grid, cell-major.
+
+    Args:
+        rect: ``(x0, y0, x1, y1)`` of the data matrix, screen pixels.
+        nx: Cells per row.
+        ny: Rows of cells.
+    """
+    x0, y0, x1, y1 = rect
+    cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
+    cx = x0 + (np.arange(nx) + 0.5) * cw
+    cy = y0 + (np.arange(ny) + 0.5) * ch
+    # (ny, nx, 3, 3) sub-samples, flattened cell-major
+    gx = cx[None, :, None, None] + _SUB[None, None, None, :] * cw
+    gy = cy[:, None, None, None] + _SUB[None, None, :, None] * ch
+    gx, gy = np.broadcast_arrays(gx, gy)
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
 
 Warp = Callable[[np.ndarray], np.ndarray]
 
