@@ -70,55 +70,19 @@ def find_candidates(
         ``params.max_candidates``.
     """
     p = params
-    binary = cv2.adaptiveThreshold(
-        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, p.threshold_offset
-    )
-    # a clipped white (an exposure set for a dark room) is never above its own mean: keep it
-    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
-    cv2.bitwise_or(binary, clipped, dst=binary)
-    if (p.speckle_window, p.speckle_density) == (
-        DEFAULT_PARAMS.speckle_window,
-        DEFAULT_PARAMS.speckle_density,
-    ):
-        _clear_speckle(binary)
-    else:
-        _clear_speckle(binary, p.speckle_window, p.speckle_density)
+    binary = _binarise(gray, block, p)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
-    # clutter gives thousands of contours: all areas and nesting tests at once, in numpy,
-    # and the per-contour calls only for the few that nest three deep with the right areas
-    parent = hierarchy[0][:, 3]
-    areas = _contour_areas(contours)
-    hole = _largest_children(parent, areas)
-    core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
-    ok = (areas >= p.min_area_px) & (core >= 0)
-    ratio_hole = areas[hole] / np.maximum(areas, 1e-9)
-    ratio_core = areas[core] / np.maximum(areas, 1e-9)
-    ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
-    ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
-    boxes = _box_centres(contours)
-    depth = _nest_depth(boxes, parent, ok, areas, p.nest_centre_tolerance)
-    ok &= depth < p.max_per_nest
-    # outermost members of each nest first, then by size; over the candidate cap, the same
-    # choice as :func:`_cap` from box centres, so that the per-contour calls stay few
-    picked = np.flatnonzero(ok)
-    picked = picked[np.lexsort((-areas[picked], depth[picked]))][: p.max_nests_examined]
     focus = focus_point(gray.shape, offset, rotation)
-    slack = p.max_candidates + p.max_candidates // 4  # some are refused one by one below
-    if picked.size > slack:
-        head, rest = picked[: p.max_candidates // 4], picked[p.max_candidates // 4 :]
-        box = boxes[rest] + np.asarray(offset, dtype=np.float64)
-        near = rest[np.argsort(np.hypot(*(box - focus).T), kind="stable")[: slack - head.size]]
-        picked = np.concatenate([head, near])
-    if counters is not None:
-        counters["contours"] = counters.get("contours", 0) + len(contours)
-        counters["nests"] = counters.get("nests", 0) + int(picked.size)
+    picked, core, areas, depth = _nests(contours, hierarchy[0][:, 3], p, focus, offset)
+    work: dict[str, int] = counters if counters is not None else {}
+    work["contours"] = work.get("contours", 0) + len(contours)
+    work["nests"] = work.get("nests", 0) + int(picked.size)
     off = np.asarray(offset, dtype=np.float64)
     found: list[tuple[int, MarkerCandidate]] = []
     for i in picked.tolist():
-        cnt = contours[i]
-        hull = cv2.convexHull(cnt)
+        hull = cv2.convexHull(contours[i])
         if areas[i] < p.min_convexity * cv2.contourArea(hull):
             continue
         m = cv2.moments(contours[int(core[i])])
@@ -133,9 +97,66 @@ def find_candidates(
         )
         found.append((int(depth[i]), cand))
     kept = _cap(found, p.max_candidates, focus)
-    if counters is not None:
-        counters["candidates"] = counters.get("candidates", 0) + len(kept)
+    work["candidates"] = work.get("candidates", 0) + len(kept)
     return kept
+
+
+def _binarise(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
+    """The adaptive-threshold binary image, clipped whites kept, speckle cleared."""
+    binary = cv2.adaptiveThreshold(
+        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, p.threshold_offset
+    )
+    # a clipped white (an exposure set for a dark room) is never above its own mean: keep it
+    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
+    cv2.bitwise_or(binary, clipped, dst=binary)
+    if (p.speckle_window, p.speckle_density) == (
+        DEFAULT_PARAMS.speckle_window,
+        DEFAULT_PARAMS.speckle_density,
+    ):
+        _clear_speckle(binary)
+    else:
+        _clear_speckle(binary, p.speckle_window, p.speckle_density)
+    return np.asarray(binary)
+
+
+def _nests(
+    contours: Sequence[np.ndarray],
+    parent: np.ndarray,
+    p: DetectorParams,
+    focus: np.ndarray,
+    offset: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Contours nested three deep with the right areas, to examine one by one.
+
+    Clutter gives thousands of contours: all areas and nesting tests at once, in numpy, so
+    that the per-contour calls are only for the few that pass. Each nest keeps
+    ``p.max_per_nest`` members; over the candidate cap, the choice of :func:`_cap` is made
+    here already from the contours' box centres.
+
+    Returns:
+        ``(picked, core, areas, depth)``: indices to examine, outermost of each nest first,
+        then by size; and for every contour its core contour, area and depth in its nest.
+    """
+    areas = _contour_areas(contours)
+    hole = _largest_children(parent, areas)
+    core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
+    ok = (areas >= p.min_area_px) & (core >= 0)
+    ratio_hole = areas[hole] / np.maximum(areas, 1e-9)
+    ratio_core = areas[core] / np.maximum(areas, 1e-9)
+    ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
+    ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
+    boxes = _box_centres(contours)
+    depth = _nest_depth(boxes, parent, ok, areas, p.nest_centre_tolerance)
+    ok &= depth < p.max_per_nest
+    picked = np.flatnonzero(ok)
+    picked = picked[np.lexsort((-areas[picked], depth[picked]))][: p.max_nests_examined]
+    slack = p.max_candidates + p.max_candidates // 4  # some are refused one by one
+    if picked.size > slack:
+        head, rest = picked[: p.max_candidates // 4], picked[p.max_candidates // 4 :]
+        box = boxes[rest] + np.asarray(offset, dtype=np.float64)
+        near = rest[np.argsort(np.hypot(*(box - focus).T), kind="stable")[: slack - head.size]]
+        picked = np.concatenate([head, near])
+    return picked, core, areas, depth
 
 
 def _cap(found: list[tuple[int, MarkerCandidate]], cap: int, focus: np.ndarray) -> list[MarkerCandidate]:
