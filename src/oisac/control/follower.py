@@ -118,6 +118,7 @@ class Follower:
         self.target = np.zeros(2)  # control law output before the smoother and the safety filter
         self.command = np.zeros(2)
         self.fresh = False  # this step had a new pose measurement
+        self.trusted = True  # the cross-checks let the follower act on its source this step
         self.future_frames = 0  # frames refused for a stamp after their arrival
         self._last_seen = -math.inf
         self._last_packet = -math.inf  # time of the last fresh packet
@@ -241,7 +242,7 @@ class Follower:
                 lim = cfg.limits.velocity
                 self.u_hat = self._gate.step(np.clip(self._ekf.ekf.leader_velocity, -lim, lim))
         else:
-            self.u_hat = self._gate.step(self.u_rx)
+            self.u_hat = self._corroborated(self._gate.step(self.u_rx))
         self.target = self._target(t, s_bar)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
@@ -272,6 +273,24 @@ class Follower:
             u = _extrapolate(u, packet.accel, self._accel * lead)
         self.u_rx = u
 
+    def _corroborated(self, u: np.ndarray) -> np.ndarray:
+        """The received velocity limited to what sensing corroborates (with the cross-checks).
+
+        Its speed may exceed the leader's observed one by ``track.corroboration[0]`` at most
+        (more would close the gap on a leader that is not going that fast); its yaw rate may
+        differ from the observed one by ``corroboration[1]``. No limit before sensing has a fit.
+        """
+        if not self.config.crosscheck:
+            return u
+        prm = self._sources.params
+        seen = self._sources.track.observed_velocity(prm.fit_span)
+        if seen is None:
+            return u
+        out = u.copy()
+        out[0] = min(out[0], seen[0] + prm.corroboration[0])
+        out[1] = float(np.clip(out[1], seen[1] - prm.corroboration[1], seen[1] + prm.corroboration[1]))
+        return out
+
     def _target(self, t: float, s_bar: npt.ArrayLike) -> np.ndarray:
         """The control law's output, or a stop, then the safety filter."""
         cfg = self.config
@@ -282,6 +301,7 @@ class Follower:
         if coast is not None:
             return coast[1].copy()  # a moving start before the first frame: keep going
         distrusted = cfg.crosscheck and not self._sources.trusted(t)
+        self.trusted = not distrusted
         if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link or distrusted:
             # no fresh measurement (or, for oisac, no fresh packet, or a source whose motion
             # contradicts its packets): stop within the smoother's limits

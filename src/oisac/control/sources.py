@@ -36,7 +36,10 @@ from oisac.sensing.pose import estimate_pose
 
 __all__ = ["Selected", "SourceMonitor"]
 
-COUNTS = ("accepted", "off_track", "stale_counter", "ambiguous", "relocated", "inconsistent", "no_pose")
+COUNTS = (
+    *("accepted", "off_track", "contradicted", "stale_counter", "ambiguous", "relocated"),
+    *("inconsistent", "no_pose"),
+)
 
 
 @dataclass(frozen=True)
@@ -146,16 +149,14 @@ class SourceMonitor:
         in_o = [compose(base, c.pose) for c in cands]
         chosen = self._choose(stamp, cands, in_o)
         if chosen is None:
+            self._words_only(stamp, cands)
             return None
         cand, pose_o = cands[chosen], in_o[chosen]
         self.track.add(stamp, pose_o, cand.pose, cand.counter)
         packet = cand.packet
         if packet is not None and math.isfinite(packet.v) and math.isfinite(packet.omega):
-            accelerating = any(packet.accel)
-            self.track.claim(stamp - self.link_latency, np.array([packet.v, packet.omega]), accelerating)
+            self._claim(stamp, packet)
         self._judge_motion(stamp)
-        if self.track.empty:  # distrusted just now
-            return None
         self.counts["accepted"] += 1
         return Selected(stamp, cand.pose, packet, cand.counter)
 
@@ -174,10 +175,17 @@ class SourceMonitor:
             lag = 0.0 if cand.counter is None else track.counter_lag(stamp, cand.counter)
             nis = track.pose_residual(stamp, pose_o, cand.pose)
             if nis > prm.gate_nis:
-                self.counts["off_track"] += 1
-                if cand.counter is not None and lag < -prm.counter_tolerance:
-                    relocate = k  # authenticated and ahead of the track: the track lagged
-                continue
+                if track.pose_residual(stamp, pose_o, cand.pose, claimed=False) <= prm.gate_nis:
+                    # where sensing expects the tracked screen, not where its packets say it
+                    # went: the same screen, whose claims contradict its motion
+                    self.counts["contradicted"] += 1
+                    track.strikes += 1
+                    nis = prm.gate_nis
+                else:
+                    self.counts["off_track"] += 1
+                    if cand.counter is not None and lag < -prm.counter_tolerance:
+                        relocate = k  # authenticated and ahead of the track: the track lagged
+                    continue
             if lag > prm.counter_tolerance:
                 self.counts["stale_counter"] += 1
                 continue
@@ -191,25 +199,52 @@ class SourceMonitor:
             return relocate
         return None
 
+    def _claim(self, stamp: float, packet: Packet) -> None:
+        """The velocity a packet in a frame exposed at ``stamp`` claims, from when it takes effect."""
+        valid_from = stamp - self.link_latency + self.params.base_lag
+        self.track.claim(valid_from, np.array([packet.v, packet.omega]), any(packet.accel))
+
+    def _words_only(self, stamp: float, cands: list[_Candidate]) -> None:
+        """Keep the leader's words from a screen whose place was refused.
+
+        An authenticated packet with a timely counter is what the leader said, wherever the
+        screen showing it stands (a relay): its velocity keeps the track's prediction tight.
+        """
+        if self.track.empty:
+            return
+        for cand in cands:
+            packet = cand.packet
+            if cand.counter is None or packet is None:
+                continue
+            if abs(self.track.counter_lag(stamp, cand.counter)) <= self.params.counter_tolerance:
+                self._claim(stamp, packet)
+                return
+
     def _ambiguous(self) -> int | None:
         """Count an ambiguous frame; no screen is chosen (None)."""
         self.counts["ambiguous"] += 1
         return None
 
     def _judge_motion(self, stamp: float) -> None:
-        nis = self.track.motion_nis()
-        if nis is None:
-            return
-        self.verdict = nis <= self.params.motion_nis
-        if self.verdict:
-            self.track.strikes = 0
-            if self._since_distrust is False:
-                self._since_distrust = True
-            return
-        self.track.strikes += 1
-        if self.track.strikes >= self.params.strikes:
+        """Run the motion test; distrust the source after ``strikes`` failures in a row.
+
+        A distrusted source's claims are dropped (its poses are still the screen's); it is
+        trusted again once its motion agreed with its new claims over a whole window.
+        """
+        track, prm = self.track, self.params
+        nis = track.motion_nis()
+        if nis is not None:
+            self.verdict = nis <= prm.motion_nis
+            if self.verdict:
+                if self._since_distrust is False and track.claims_span() >= prm.window - 1e-9:
+                    self._since_distrust = True
+            else:
+                track.strikes += 1
+        if track.strikes >= prm.strikes:
             self.counts["inconsistent"] += 1
             self._distrusted_at = stamp
             self._since_distrust = False
-            self.track.reset()
+            track.forget_claims()
             self.verdict = False
+        elif self.verdict:
+            track.strikes = 0

@@ -49,17 +49,27 @@ class TrackParams:
             shifts with the view).
         sigma_heading: Relative-heading error (1 sigma), rad.
         sigma_v: Claimed-versus-actual leader speed in steady motion, m/s (10-bit
-            quantisation 1.2 mm/s, Kobuki wheel ratio 1 %, odometry of the follower).
+            quantisation 1.2 mm/s, odometry of the follower).
+        sigma_v_rel: The part of that error proportional to the claimed speed (Kobuki wheel
+            ratio 1 % on each robot, slip).
         sigma_omega: The same for the yaw rate, rad/s.
-        lag: Seconds the leader's actual velocity trails its claim while accelerating (display
-            pipeline 0.085 s plus the base's 0.1 s response): adds ``accel * lag`` to the
-            speed error while the packet's acceleration state is nonzero.
+        base_lag: Seconds the leader's actual velocity trails its command: the Kobuki's
+            wheel-speed response (0.10 s) plus one 50 Hz control cycle (0.02 s), as
+            :class:`oisac.sim.robot.RobotModel` takes them. A claim takes effect this long
+            after the command it carries.
+        lag: Uncertainty of that timing, seconds: adds ``accel * lag`` to the speed error
+            while the packet's acceleration state is nonzero.
         accel: Leader acceleration limits ``(m/s^2, rad/s^2)``: how far its velocity may drift
             while no packet arrives.
         v_max: Largest leader speed, m/s (bounds the gate after long gaps).
         gate_nis: Chi-square bound on a pose residual (3 dof, p = 0.999: 16.27).
         motion_nis: Chi-square bound on the motion residual (3 dof, p = 0.999).
         strikes: Consecutive failed motion tests before the source is distrusted.
+        corroboration: How far the received velocity may exceed the one sensing observes
+            (``observed_velocity`` over ``fit_span``) before the follower acts on it, m/s and
+            rad/s: the observation lags a leader accelerating at its limit by about
+            ``accel * (fit_span / 2 + latency)``, 0.5 x 0.33 = 0.17 m/s, plus its noise.
+        fit_span: Seconds of poses the observed velocity is fitted over.
         counter_rate: Leader's packet counter rate, Hz (its publication rate, SPEC 10 Hz).
         counter_tolerance: Counts a fresh counter may differ from the one expected from the
             track's last counter and the time since (display queue and capture phase).
@@ -68,16 +78,20 @@ class TrackParams:
     window: float = 1.0
     min_span: float = 0.3
     sigma_range: float = 0.002
-    sigma_floor: float = 0.008
+    sigma_floor: float = 0.004
     sigma_heading: float = 0.03
-    sigma_v: float = 0.03
+    sigma_v: float = 0.005
+    sigma_v_rel: float = 0.03
     sigma_omega: float = 0.03
-    lag: float = 0.2
+    base_lag: float = 0.12
+    lag: float = 0.03
     accel: tuple[float, float] = (0.5, 0.2)
     v_max: float = 0.6
     gate_nis: float = 16.27
     motion_nis: float = 16.27
     strikes: int = 2
+    corroboration: tuple[float, float] = (0.2, 0.1)
+    fit_span: float = 0.5
     counter_rate: float = 20.0
     counter_tolerance: int = 2
 
@@ -176,6 +190,12 @@ class LeaderTrack:
         self._counter = None
         self.strikes = 0
 
+    def claims_span(self) -> float:
+        """Seconds the kept poses have been covered by claims (0 without claims)."""
+        if not self._obs or not self._claims:
+            return 0.0
+        return max(0.0, self._obs[-1].t - max(self._obs[0].t, self._claims[0][0]))
+
     def span(self) -> float:
         """Seconds between the oldest and newest pose kept."""
         return self._obs[-1].t - self._obs[0].t if self._obs else 0.0
@@ -202,7 +222,8 @@ class LeaderTrack:
     def _integrate(self, pose: FloatArray, t0: float, t1: float) -> tuple[FloatArray, float]:
         """Carry ``pose`` from ``t0`` to ``t1`` at the claimed velocity; also the speed-error integral, m.
 
-        A claim holds until the next; its error rate is ``sigma_v``, plus ``accel * lag`` while
+        A claim holds until the next; its error rate is ``sigma_v`` plus ``sigma_v_rel`` times
+        the claimed speed, plus ``accel * lag`` while
         the leader said it was accelerating, plus ``accel`` times its age past two counter
         periods (no newer packet: the leader may have changed its velocity since). Before any
         claim the leader may have driven anywhere within ``v_max``.
@@ -222,7 +243,8 @@ class LeaderTrack:
             else:
                 tc, u, acc = current[-1]
                 age = 0.5 * (a + b) - tc
-                rate = prm.sigma_v + (prm.accel[0] * prm.lag if acc else 0.0)
+                rate = prm.sigma_v + prm.sigma_v_rel * abs(float(u[0]))
+                rate += prm.accel[0] * prm.lag if acc else 0.0
                 rate += prm.accel[0] * max(0.0, age - fresh_for)
             p = unicycle_advance(p[0], p[1], p[2], float(u[0]), float(u[1]), b - a)
             err += rate * (b - a)
@@ -236,19 +258,35 @@ class LeaderTrack:
         r = np.array([along, across, wrap_angle(float(residual[2]))])
         return float(np.sum((r / sigma) ** 2))
 
-    def pose_residual(self, t: float, pose_o: FloatArray, rel: FloatArray) -> float:
+    def forget_claims(self) -> None:
+        """Drop the claimed velocities (they were found to lie); the poses stay."""
+        self._claims.clear()
+        self.strikes = 0
+
+    def _seen_motion(self, t: float) -> tuple[FloatArray, float]:
+        """The last pose carried to ``t`` at the velocity sensing observed, and its error (m)."""
+        prm = self.params
+        last = self._obs[-1]
+        dt = max(t - last.t, 0.0)
+        u = self.observed_velocity(prm.fit_span)
+        u = np.zeros(2) if u is None else u
+        p = unicycle_advance(last.pose[0], last.pose[1], last.pose[2], float(u[0]), float(u[1]), dt)
+        return np.array(p), (prm.sigma_v + 0.1 * abs(float(u[0]))) * dt + 0.5 * prm.accel[0] * dt * dt
+
+    def pose_residual(self, t: float, pose_o: FloatArray, rel: FloatArray, claimed: bool = True) -> float:
         """NIS of a screen at ``pose_o`` (in O) at stamp ``t`` against the track (0 if the track is empty).
 
-        The prediction carries the last accepted pose at the claimed velocity; its error grows
-        with the speed error over the time since, and the gate never gets wider than the
-        leader could have driven (``v_max`` times the time since) plus the pose errors.
+        The prediction carries the last accepted pose at the claimed velocity (``claimed``) or at
+        the velocity sensing observed; its error grows with the speed error over the time
+        since, and the gate never gets wider than the leader could have driven (``v_max``
+        times the time since) plus the pose errors.
         """
         if not self._obs:
             return 0.0
         prm = self.params
         last = self._obs[-1]
         dt = max(t - last.t, 0.0)
-        pred, drift = self._integrate(last.pose, last.t, t)
+        pred, drift = self._integrate(last.pose, last.t, t) if claimed else self._seen_motion(t)
         drift = min(drift, prm.v_max * dt)
         pos = np.hypot(prm.pose_sigma(last.rel)[:2], prm.pose_sigma(rel)[:2]) + drift
         rate = prm.sigma_omega + prm.accel[1] * prm.lag
@@ -270,6 +308,24 @@ class LeaderTrack:
         span = new.t - old.t
         heading = math.hypot(prm.sigma_heading * math.sqrt(2), prm.sigma_omega * span)
         return self._nis(new.pose - pred, float(pred[2]), np.array([pos[0], pos[1], heading]))
+
+    def observed_velocity(self, span: float) -> FloatArray | None:
+        """The leader's velocity ``[v, omega]`` as sensing sees it: a line fit over the last ``span`` s.
+
+        Speed along the leader's mean heading and yaw rate, from the poses in O (the follower's
+        own motion taken out by odometry). None with fewer than three poses over half ``span``.
+        """
+        obs = [o for o in self._obs if o.t >= self._obs[-1].t - span] if self._obs else []
+        if len(obs) < 3 or obs[-1].t - obs[0].t < 0.5 * span:
+            return None
+        t = np.array([o.t for o in obs])
+        p = np.array([o.pose for o in obs])
+        t = t - t.mean()
+        heading = np.unwrap(p[:, 2])
+        slope = (t @ (np.column_stack([p[:, 0], p[:, 1], heading]) - p.mean(axis=0))) / float(t @ t)
+        mean_heading = float(heading.mean())
+        v = math.cos(mean_heading) * slope[0] + math.sin(mean_heading) * slope[1]
+        return np.array([v, slope[2]])
 
     def counter_lag(self, t: float, counter: int) -> float:
         """Counts ``counter`` trails the one expected at stamp ``t`` (negative: it is ahead); 0 if unknown."""

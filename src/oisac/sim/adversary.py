@@ -6,15 +6,19 @@
 * ``paste``: a second screen at ``pose`` shows the leader's current data matrix (a relay with no
   delay at all, as a pasted image gets).
 * ``liar``: the leader's own screen claims ``claim`` ``[v, omega]`` while the leader does what its
-  profile says (a stationary liar: the profile stands still); its sequence number advances.
+  profile says (a stationary liar: the profile stands still); its sequence number advances, and
+  it ramps up to the claim at the leader's acceleration limits (with the acceleration state a
+  real leader shows), so that the plausibility gate lets it through.
 * ``loop``: from ``start`` on the leader's screen shows its last two frames in turn, one per
   publication period, while the leader does what its profile says (stops, with a
   ``leader_stop`` fault).
 * ``freeze``: from ``start`` on the leader's screen keeps its last frame (paper mode: no
   sequence number to tell).
+* ``hide``: nothing but ``hide_leader`` (the baseline of a relay run).
 
 ``hide_leader`` ``(start, duration)`` takes the leader's screen out of the image meanwhile (the
-leader is lost for that long while the second screen stays in view).
+leader is lost for that long while a second screen stays in view). It works without a second
+screen too (the baseline of a relay run).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from oisac.errors import InputError
 
 __all__ = ["KINDS", "Adversary"]
 
-KINDS = ("relay", "paste", "liar", "loop", "freeze")
+KINDS = ("relay", "paste", "liar", "loop", "freeze", "hide")
 
 
 @dataclass(frozen=True)

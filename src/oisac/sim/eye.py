@@ -17,7 +17,6 @@ import cv2
 import numpy as np
 
 from oisac.control.law import VelocityLimits
-from oisac.errors import InputError
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet
@@ -35,6 +34,7 @@ from oisac.sim.scenario import Fault, Scenario
 __all__ = ["Eye"]
 
 SHAKE_HZ, SHAKE_DECAY = 6.0, 0.4  # body-shake frequency (Hz) and decay time (s)
+LIAR_ACCEL = np.array([0.5, 0.2])  # m/s^2, rad/s^2: a lying screen ramps like a leader (SPEC limits)
 _CLEAN = CameraEffects(defocus_sigma_px=0.0, noise_sigma=0.0, jpeg_quality=None)  # a first layer
 
 
@@ -113,8 +113,6 @@ class Eye:
         key: LinkKey | None = None,
     ) -> None:
         self.scenario, self.mode, self.frames = scenario, mode, frames
-        if adversary is not None and adversary.hide_leader is not None and not adversary.second_screen:
-            raise InputError("hide_leader needs a second screen in view (a relay or paste)")
         self.adversary = adversary
         self.renderer = FrameRenderer(mode=mode, key=key)
         calib = trial.calibration
@@ -143,7 +141,13 @@ class Eye:
         shown = msg
         if adv is not None and adv.active(t) and msg is not None:
             if adv.kind == "liar":
-                shown = replace(msg, v=float(adv.claim[0]), omega=float(adv.claim[1]), accel=(0, 0))
+                # a liar that gets through the plausibility gate: it claims to accelerate at
+                # the leader's limit up to its claim, as a real leader would
+                ramp = LIAR_ACCEL * (t - adv.start)
+                v = float(np.clip(adv.claim[0], -ramp[0], ramp[0]))
+                omega = float(np.clip(adv.claim[1], -ramp[1], ramp[1]))
+                state = (int(abs(v) < abs(adv.claim[0])), int(abs(omega) < abs(adv.claim[1])))
+                shown = replace(msg, v=v, omega=omega, accel=state)
             elif adv.kind in ("loop", "freeze"):
                 if not self._held:
                     distinct = [m for m in self.history if m is not None]
@@ -220,7 +224,7 @@ class Eye:
         yaw = self.shake.angle() + self.yaw if self.yaw else self.shake.angle()
         background = self._second(t, follower, yaw, limits)
         adv = self.adversary
-        if background is not None and adv is not None and adv.leader_hidden(t):
+        if adv is not None and adv.leader_hidden(t):
             shot = None
             image = self._expose(background, effects)
         else:
@@ -256,7 +260,7 @@ class Eye:
             hook(t, image, result)
         return result
 
-    def _expose(self, scene: np.ndarray, effects: CameraEffects) -> np.ndarray:
-        """A frame of ``scene`` alone (the leader out of view): the camera's blur and noise on it."""
+    def _expose(self, scene: np.ndarray | None, effects: CameraEffects) -> np.ndarray:
+        """A frame without the leader: ``scene`` (or the plain background), blurred and noisy."""
         far = RelativePose(-5.0, 0.0, 0.0)  # behind the camera: draws nothing
         return self.camera.capture(self.blank, far, effects, background=scene).image

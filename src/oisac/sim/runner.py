@@ -126,6 +126,7 @@ def _row(
         "v_f": brain.command[0],
         "omega_f": brain.command[1],
         "markers": float(brain.fresh),
+        "trusted": float(brain.trusted),
         "packet": float(u_rx is not None),
         "visible": float(check_visibility(s_true).ok),
         "distance": float(np.hypot(*(leader[:2] - follower[:2]))),
@@ -137,7 +138,7 @@ _ROW_ORDER = (
     *("x", "y", "gamma", "x_bar", "y_bar", "gamma_bar", "eps_x", "eps_y", "eps_gamma"),
     *("x_meas", "y_meas", "gamma_meas", "v_l", "omega_l", "v_l_cmd", "omega_l_cmd"),
     *("v_hat", "omega_hat", "v_rx", "omega_rx", "v_f_target", "omega_f_target", "v_f", "omega_f"),
-    *("markers", "packet", "visible", "distance", "fault"),
+    *("markers", "trusted", "packet", "visible", "distance", "fault"),
 )
 
 
