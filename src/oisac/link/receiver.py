@@ -131,6 +131,7 @@ class Receiver:
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
         self._last = self._rings = None
+        self._track_fails = 0
 
     def _warp(self) -> Callable[[np.ndarray], np.ndarray] | None:
         if self.intrinsics is not None and self.intrinsics.has_distortion:
@@ -261,7 +262,7 @@ class Receiver:
             if self.verifier is not None or not state.tried:
                 return True
             # a tracked look-alike that keeps failing must not hold the search forever
-            stuck = self._track_fails >= self.params.retrack_after
+            stuck = state.found[0][0].tracked and self._track_fails >= self.params.retrack_after
             return stuck and len(state.tried) < self.params.max_screens and not state.decoded
 
         if self._rings is not None:
