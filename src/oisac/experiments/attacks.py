@@ -91,6 +91,33 @@ def paste_while_tracking(hidden: float) -> Attack:
     return Attack(f"pasted matrix, leader lost {hidden:.1f} s", sc, adv, back_at=3.0 + hidden)
 
 
+def paste_fresh_start() -> Attack:
+    """A pasted matrix in view from the start for 4 s, next to the leader (stands 2 s, then drives)."""
+    sc = world(10.0, [(2.0, 0.0), (5.0, 0.2), (3.0, 0.0)])
+    adv = Adversary("paste", duration=4.0)
+    return Attack("pasted matrix from a fresh start, 4 s", sc, adv, back_at=4.0)
+
+
+def relay_in_place(delay: int) -> Attack:
+    """A relay ``delay`` frames late standing exactly where the lost leader stands: only its lag can tell."""
+    sc = world(8.0, [(8.0, 0.0)])
+    place = (0.75, 0.0, 0.0)
+    adv = Adversary("relay", start=3.0, duration=2.0, delay_frames=delay, pose=place, hide_leader=(3.0, 2.0))
+    return Attack(f"relay {delay} fr in the leader's place", sc, adv, back_at=5.0)
+
+
+def relay_pass_rate(delays: Sequence[int] = (0, 1, 2, 3, 4, 6, 8), seed: int = 1) -> dict[int, float]:
+    """Fraction of control steps a relay in the leader's place is taken, per delay in camera frames."""
+    out = {}
+    for delay in delays:
+        attack = relay_in_place(delay)
+        log = run_attack(attack, seed)
+        t = log.column("t")
+        window = (t >= 3.0 + 0.2) & (t < 5.0)  # after the last frames of the real leader
+        out[delay] = float(np.mean(log.column("markers")[window] > 0))
+    return out
+
+
 def stationary_liar(claim: float) -> Attack:
     """The leader stands still while its screen claims ``claim`` m/s from 1 s on (unkeyed)."""
     sc = world(8.0, [(8.0, 0.0)])
@@ -117,15 +144,22 @@ ATTACKS: tuple[Attack, ...] = (
     *(relay_leader_lost(d) for d in (1, 3, 10, 100, 1000)),
     paste_while_tracking(0.0),
     paste_while_tracking(1.0),
+    paste_fresh_start(),
     *(stationary_liar(v) for v in (0.3, 0.45, 0.6)),
     two_frame_loop(),
     frozen_paper_screen(),
 )
 
 
-def run_attack(attack: Attack, seed: int = 1, baseline: bool = False) -> RunLog:
-    """Run ``attack`` (or, with ``baseline``, the same world with only its hiding of the leader)."""
+def run_attack(attack: Attack, seed: int = 1, baseline: bool = False, defended: bool = True) -> RunLog:
+    """Run ``attack`` (or, with ``baseline``, the same world with only its hiding of the leader).
+
+    ``defended=False`` runs it against our follower without the cross-checks and the safety
+    filter (as it was before them), to show what the attack does.
+    """
     sc = attack.scenario.with_(seed=seed)
+    if not defended:
+        sc = sc.with_(follower=replace(sc.follower, crosscheck=False, safety=False))
     if attack.mode != "default":
         sc = sc.with_(follower=replace(sc.follower, mode=attack.mode, predict=False))
     adv: Adversary | None = attack.adversary
@@ -172,17 +206,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m oisac.experiments.attacks", description=__doc__)
     parser.add_argument("--seed", type=int, default=1, help="trial seed (default 1)")
     args = parser.parse_args(argv)
-    print("| attack | closest (m) | steps on an impostor | nearer to it than baseline (m) | recovery (s) |")
-    print("|---|---|---|---|---|")
+    print(
+        "| attack | closest (m) | steps on an impostor | nearer to it (m) | recovery (s) "
+        "| undefended: closest (m) | steps on an impostor | nearer to it (m) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for attack in ATTACKS:
-        log = run_attack(attack, args.seed)
-        base = run_attack(attack, args.seed, baseline=True) if attack.adversary.second_screen else None
-        row = judge(attack, log, base)
-        print(
-            f"| {row['attack']} | {row['min_distance_m']:.3f} | {row['impostor_steps']} | "
-            f"{row['towards_m']:.3f} | {row['recovery_s']:.1f} |",
-            flush=True,
-        )
+        cells = []
+        for defended in (True, False):
+            log = run_attack(attack, args.seed, defended=defended)
+            base = None
+            if attack.adversary.second_screen:
+                base = run_attack(attack, args.seed, baseline=True, defended=defended)
+            row = judge(attack, log, base)
+            cells += [f"{row['min_distance_m']:.3f}", str(row["impostor_steps"]), f"{row['towards_m']:.2f}"]
+            if defended:
+                cells.append(f"{row['recovery_s']:.1f}")
+        print(f"| {attack.name} | " + " | ".join(cells) + " |", flush=True)
+    rates = relay_pass_rate(seed=args.seed)
+    print("\nrelay in the leader's place, share of steps it is taken, by delay (camera frames at 30 fps):")
+    print(", ".join(f"{d} fr: {r:.2f}" for d, r in rates.items()))
     return 0
 
 

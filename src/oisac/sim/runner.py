@@ -227,6 +227,8 @@ def simulate(
             brake_decel=fs.brake_decel,
             predict=fs.predict and Mode.parse(fs.mode) is Mode.DEFAULT,
             estimator=fs.estimator,
+            crosscheck=fs.crosscheck,
+            safety=fs.safety,
             link_mode=fs.mode,
             ekf=ekf_settings,
             **common,

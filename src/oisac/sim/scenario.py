@@ -77,6 +77,10 @@ class FollowerSettings:
             the acceleration limit; oisac brakes at up to 1.0).
         predict: Extrapolate the received velocity over the link's delay with the leader's
             transmitted acceleration state (default mode only).
+        crosscheck: Check sensing against communication (the leader's track, the motion
+            test, sequence windows; see :mod:`oisac.control.sources`).
+        safety: Cap the speed towards the leader by the measured gap
+            (:mod:`oisac.control.safety`).
     """
 
     smoother: bool = True
@@ -85,6 +89,8 @@ class FollowerSettings:
     mode: str = "default"
     brake_decel: float = 1.0
     predict: bool = True
+    crosscheck: bool = True
+    safety: bool = True
 
 
 @dataclass(frozen=True)
@@ -336,7 +342,9 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     disp = top.sub("display")
     disp.check_keys({"f_pub", "t_tx", "queue_size"})
     fol = top.sub("follower")
-    fol.check_keys({"smoother", "hold_time", "estimator", "mode", "brake_decel", "predict"})
+    fol.check_keys(
+        {"smoother", "hold_time", "estimator", "mode", "brake_decel", "predict", "crosscheck", "safety"}
+    )
     cam = top.sub("camera")
     cam.check_keys({"fps", "jpeg", "shake", "exposure"})
     description = data.get("description", "")
@@ -359,6 +367,8 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             mode=fol.choice("mode", "default", ("default", "paper")),
             brake_decel=fol.number("brake_decel", 1.0, 0.5, 5.0),
             predict=fol.boolean("predict", True),
+            crosscheck=fol.boolean("crosscheck", True),
+            safety=fol.boolean("safety", True),
         ),
         camera=CameraSettings(
             fps=cam.number("fps", 30.0, 1.0, 240.0),
