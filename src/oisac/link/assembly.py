@@ -137,11 +137,13 @@ def rank_quads(
         score = -0.5 * np.abs((x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1))
     rank = np.lexsort((*quads.T[::-1], score))  # ties: by indices, for a stable order
     quads = quads[rank]
-    ids = marker_ids(centres, sizes, params.duplicate_tolerance)[quads]
-    _, first = np.unique(ids, axis=0, return_index=True)
     counters["duplicate_checks"] = counters.get("duplicate_checks", 0) + len(quads)
-    keep = np.sort(first)
-    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in quads[keep]]
+    if len(quads) > 1:
+        ids = marker_ids(centres, sizes, params.duplicate_tolerance)[quads]
+        key = ((ids[:, 0] * n + ids[:, 1]) * n + ids[:, 2]) * n + ids[:, 3]  # one integer a screen
+        _, first = np.unique(key, return_index=True)
+        quads = quads[np.sort(first)]
+    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in quads]
 
 
 def _order_quads(pts: np.ndarray) -> np.ndarray:

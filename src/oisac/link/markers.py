@@ -145,7 +145,8 @@ def _nests(
     ratio_core = areas[core] / np.maximum(areas, 1e-9)
     ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
     ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
-    boxes = _box_centres(contours)
+    boxes = np.zeros((len(contours), 2))
+    boxes[ok] = _box_centres([contours[i] for i in np.flatnonzero(ok).tolist()])
     depth = _nest_depth(boxes, parent, ok, areas, p.nest_centre_tolerance)
     ok &= depth < p.max_per_nest
     picked = np.flatnonzero(ok)
@@ -209,6 +210,8 @@ def _nest_depth(
     its nest if its box centre (``centres``, (N, 2)) is within ``tolerance`` outer sizes of
     the encloser's.
     """
+    if np.count_nonzero(ok) < 2:
+        return np.zeros(len(parent), dtype=np.intp)
     # nearest strict ancestor that is a candidate (or -1), by pointer doubling: a non-candidate
     # ancestor's own pointer stops at the same candidate
     up = parent.astype(np.intp).copy()
@@ -232,6 +235,8 @@ def _nest_depth(
 
 def _box_centres(contours: Sequence[np.ndarray]) -> np.ndarray:
     """(N, 2) centres of the contours' bounding boxes."""
+    if len(contours) == 0:
+        return np.zeros((0, 2))
     lengths = np.fromiter((len(c) for c in contours), dtype=np.intp, count=len(contours))
     pts = np.concatenate(contours).reshape(-1, 2)
     starts = np.zeros(len(contours), dtype=np.intp)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 from oisac.link.layout import ScreenLayout
@@ -18,6 +19,7 @@ from oisac.link.refine import sample
 
 __all__ = ["cell_samples", "data_scores", "homographies", "stripe_scores"]
 
+_FEW = 8  # screens up to which homographies are computed one by one
 _SUB = np.array([-0.25, 0.0, 0.25])  # sub-sample offsets inside a cell, in cell sizes
 
 
@@ -50,6 +52,8 @@ def homographies(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     ``cv2.getPerspectiveTransform`` does per screen). Degenerate rows give NaN.
     """
     m = len(dst)
+    if m <= _FEW:  # OpenCV's per-screen call is quicker than setting up the batch
+        return np.array([_one(src, d) for d in dst]).reshape(m, 3, 3)
     x, y = src[:, 0], src[:, 1]
     u, v = dst[..., 0], dst[..., 1]  # (M, 4)
     a = np.zeros((m, 8, 8))
@@ -66,6 +70,13 @@ def homographies(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         h[ok, :8] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
         h[ok, 8] = 1.0
     return h.reshape(m, 3, 3)
+
+
+def _one(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    try:
+        return np.asarray(cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32)))
+    except cv2.error:
+        return np.full((3, 3), np.nan)
 
 
 def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
