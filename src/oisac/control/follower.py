@@ -1,23 +1,28 @@
 """The follower's control step, shared by the simulator and the ROS node.
 
-Each period it takes the newest decoded camera frame (marker points and packet), estimates the
-leader's pose, gates the leader velocity (received over the screen link for the ``oisac`` and
-``paper`` followers, estimated by the EKF for the ``ekf`` benchmark), runs the control law and
-the smoother, and returns the velocity command for the base.
+Each frame that arrives is checked by sensing against communication
+(:mod:`oisac.control.sources`): of the screens in it, the one where the leader's track expects
+it, whose packets' motion agrees with what the camera sees. Each period the follower takes the
+newest such measurement, gates the leader velocity (received over the screen link for the
+``oisac`` and ``paper`` followers, estimated by the EKF for the ``ekf`` benchmark; a fresh packet
+must advance its sequence number, :mod:`oisac.control.freshness`), limits it to what sensing
+corroborates, runs the control law, caps the speed towards the leader by the measured gap
+(:mod:`oisac.control.safety`) and smooths the command for the base.
 
 The three followers, all defined here (:meth:`FollowerConfig.for_kind`):
 
 * ``oisac``: our design. Default link mode (sequence numbers, the leader's acceleration state),
   the planar pose estimator, velocity prediction over the link's and the actuation's delay,
   braking at up to 1.0 m/s^2, a gate that widens after gaps and always lets a slowing leader
-  through.
+  through, the cross-checks and the safety filter.
 * ``paper``: the paper as written. Paper link mode (8-bit velocities, no sequence number, no
   acceleration state), the paper's closed-form pose, no prediction, the paper's symmetric
   smoother (braking limit = acceleration limit, 0.5 m/s^2) and its gate (a fixed bound
-  ``|u(t) - u(t - dt)| <= N a dt``).
+  ``|u(t) - u(t - dt)| <= N a dt``); neither cross-checks nor the safety filter.
 * ``ekf``: the benchmark. The same law, smoother and gate as ``oisac``, with the leader's
   velocity estimated by an EKF from the pose of *every* decoded frame (each at its exposure
-  stamp) and the follower's own odometry, instead of received.
+  stamp) and the follower's own odometry, instead of received; the screen chosen by the same
+  track, and the same safety filter.
 """
 
 from __future__ import annotations
