@@ -35,6 +35,12 @@ class DetectorParams:
     """Cold search, second pass: the image width over this (far screens, one-module rings).
 
     In clutter (a pass over ``max_candidates``), one pass runs per image, in turn."""
+    min_block_near: int = 15
+    """Least threshold window of the first cold pass, pixels (odd)."""
+    min_block_far: int = 7
+    """Least threshold window of the second cold pass and of the tracking window, pixels (odd)."""
+    track_block: float = 0.6
+    """Threshold window in the tracking window, in last marker sizes."""
     speckle_window: int = 9
     """Window of the speckle test, pixels."""
     speckle_density: float = 0.15
@@ -115,7 +121,25 @@ class DetectorParams:
     audit_every: int = 15
     """With a key, while tracking: every this many frames the whole image is searched too."""
 
+    # --- ring fits ---
+    first_fit_range: tuple[float, float] = (-1.25, 0.5)
+    """Profile extent of the first ring fit from a candidate's outer corners, modules."""
+    follow_fit_range: tuple[float, float] = (-1.0, 1.0)
+    """Profile extent of the re-fit of last frame's rings, modules either side."""
+
     # --- tracking ---
+    follow_margin_modules: float = 2.5
+    """Margin of the grey window around last frame's rings, modules (ring fits, quiet zone)."""
+    follow_margin_px: int = 4
+    """And pixels added to it."""
+    window_sizes: float = 1.2
+    """Margin of the tracking window around last frame's points, marker sizes..."""
+    window_extent: float = 0.15
+    """...plus this fraction of the screen's extent..."""
+    window_px: int = 8
+    """...plus these pixels."""
+    min_window_px: int = 8
+    """Least side of a tracking window worth searching, pixels."""
     follow_shape_change: float = 0.25
     """Largest relative change of a ring side between frames for the re-fit to be kept."""
     track_reach: float = 1.5

@@ -118,7 +118,6 @@ class Receiver:
         self._fft = FftModem()
         n = (self.layout.cells_x, self.layout.rows_total) if self.mode is Mode.DEFAULT else (self._fft.n,) * 2
         self._sample_screen = cell_samples(self.layout.data_rect_px, *n)
-        self._cell_centres = self._sample_screen[4::9]  # the middle sub-sample of each cell
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
@@ -270,7 +269,8 @@ class Receiver:
             rings = self._rings.reshape(-1, 2)
             lo, hi = rings.min(axis=0), rings.max(axis=0)
             module = float(np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2).max())
-            margin = 2.5 * module / self.layout.marker_modules + 4  # ring fits and quiet-zone checks
+            p = self.params
+            margin = p.follow_margin_modules * module / self.layout.marker_modules + p.follow_margin_px
             window = frame.window(
                 int(lo[0] - margin), int(lo[1] - margin), int(hi[0] + margin) + 1, int(hi[1] + margin) + 1
             )
@@ -293,7 +293,8 @@ class Receiver:
     def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
         lo = last.min(axis=0)
         hi = last.max(axis=0)
-        margin = 1.2 * self._last_size + 0.15 * float((hi - lo).max()) + 8
+        p = self.params
+        margin = p.window_sizes * self._last_size + p.window_extent * float((hi - lo).max()) + p.window_px
         x0 = max(int(lo[0] - margin), 0)
         y0 = max(int(lo[1] - margin), 0)
         x1 = min(int(hi[0] + margin) + 1, shape[1])
@@ -316,15 +317,15 @@ class Receiver:
             # or their one-module rings blur into the mean and vanish
             width = gray.shape[1]
             blocks = [
-                max(15, (width // p.block_fraction_near) | 1),
-                max(7, (width // p.block_fraction_far) | 1),
+                max(p.min_block_near, (width // p.block_fraction_near) | 1),
+                max(p.min_block_far, (width // p.block_fraction_far) | 1),
             ]
         else:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
-            if roi.shape[0] < 8 or roi.shape[1] < 8:
+            if min(roi.shape[:2]) < p.min_window_px:
                 return
-            blocks = [max(7, int(0.6 * self._last_size) | 1)]
+            blocks = [max(p.min_block_far, int(p.track_block * self._last_size) | 1)]
         for n, block in enumerate(blocks):
             if not more():
                 return
@@ -384,7 +385,7 @@ class Receiver:
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
                 state.counters["refines"] = state.counters.get("refines", 0) + 1
-                rings = self._refine(gray, outer, (-1.25, 0.5))
+                rings = self._refine(gray, outer, p.first_fit_range)
                 if rings is not None:
                     points = diagonal_centres(rings)
             yield _Found(points, self._homography(points), rings, size, tracked=tracking)
@@ -428,7 +429,7 @@ class Receiver:
             return None
         t = time.perf_counter()
         try:
-            rings = self._refine(gray, self._rings, (-1.0, 1.0))
+            rings = self._refine(gray, self._rings, self.params.follow_fit_range)
             if rings is None:
                 return None
             # the markers must keep their shape; a jump or a collapse means we lost them
