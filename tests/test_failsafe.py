@@ -37,11 +37,12 @@ def test_leader_out_of_view_at_start_never_moves():
 def test_marker_loss_holds_then_stops_within_the_smoother_limits():
     cfg = FollowerConfig(hold_time=0.5)
     f = Follower(cfg, INTR, LAYOUT)
-    pose = RelativePose(1.1, 0.0, 0.0)
+    gap, cmd = 1.1, np.zeros(2)
     t = 0.0
-    for k in range(30):  # driving towards a leader 0.35 m too far, packets fresh
+    for k in range(30):  # driving after a leader 0.35 m too far that drives at 0.3 m/s, packets fresh
         t = 0.1 * k
-        f.observe(t, _seen(pose, Packet(0.3, 0.0, k)))
+        gap += (0.3 - cmd[0]) * 0.1  # the leader's motion less the follower's (its odometry: its command)
+        f.observe(t, _seen(RelativePose(gap, 0.0, 0.0), Packet(0.3, 0.0, 2 * k)))
         cmd = f.step(t, S_BAR)
     assert cmd[0] > 0.3
     moving = cmd[0]

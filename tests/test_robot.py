@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -199,11 +200,15 @@ OLD = {
 
 @pytest.mark.parametrize("follower", ["oisac", "ekf"])
 def test_ideal_robot_reproduces_the_old_log_bit_for_bit(geometric_sensor, follower):
-    log = simulate(_short_braking(), follower, seed=3, robot=RobotModel.ideal())
+    # the follower as it was then: no cross-checks, no safety filter (and the log's later
+    # "trusted" column left out)
+    sc = _short_braking()
+    sc = sc.with_(follower=replace(sc.follower, crosscheck=False, safety=False))
+    log = simulate(sc, follower, seed=3, robot=RobotModel.ideal())
     digest, values = OLD[follower]
     for name, hexes in values.items():
         assert [log.rows[i][name].hex() for i in (10, 30, 50)] == hexes.split(",")
-    assert _digest(log.rows) == digest
+    assert _digest([{k: v for k, v in r.items() if k != "trusted"} for r in log.rows]) == digest
     assert log.robot == RobotModel.ideal()
 
 

@@ -25,7 +25,9 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 (0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
 ``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
 pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``) and
-``~key_max_lead`` (0.5 s), see :mod:`oisac.ros.keys`.
+``~key_max_lead`` (0.5 s), see :mod:`oisac.ros.keys`; ``~odom_topic`` (nav_msgs/Odometry,
+default ``odom``: the base's measured velocity for the cross-checks and the EKF; without it the
+last command stands in) and ``~leader_rate`` (the leader's publication rate, 20 Hz).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 import rospy
 from geometry_msgs.msg import Pose2D, Twist, TwistStamped
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
@@ -55,6 +58,8 @@ from oisac.ros.keys import key_max_lead, link_key_and_clock
 from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["FollowerNode", "FrameDecoder", "ReceiverFactory", "main"]
+
+_ODOM_MAX_AGE = 0.5  # s, odometry older than this is not the base's motion now (Kobuki: 50 Hz)
 
 
 class FrameDecoder(Protocol):
@@ -104,6 +109,7 @@ class FollowerNode:
             "period": float(rospy.get_param("~period", 0.1)),
             "hold_time": float(rospy.get_param("~hold_time", 0.5)),
             "link_latency": float(rospy.get_param("~link_latency", 0.085)),
+            "leader_rate": float(rospy.get_param("~leader_rate", 20.0)),
         }
         if kind != "paper":
             common["estimator"] = str(rospy.get_param("~estimator", "planar"))
@@ -125,6 +131,7 @@ class FollowerNode:
         self._frames = self._found = self._packets = self._late = 0
         self._rx_ms: list[float] = []
         self._newest_arrival: float | None = None  # node time the newest decoded image arrived
+        self._odom: tuple[float, np.ndarray] | None = None  # (node time, [v, omega]) from odometry
         self._worker: LatestWorker[tuple[Image, float]] = LatestWorker(self._decode, name="oisac-decode")
         self.pub_cmd = rospy.Publisher(
             str(rospy.get_param("~cmd_topic", "mobile_base/commands/velocity")), Twist, queue_size=1
@@ -147,6 +154,8 @@ class FollowerNode:
             queue_size=1,
             buff_size=2**24,
         )
+        # the base's own motion for the cross-checks and the EKF (Kobuki publishes "odom")
+        rospy.Subscriber(str(rospy.get_param("~odom_topic", "odom")), Odometry, self._on_odom, queue_size=1)
         self._timer = rospy.Timer(rospy.Duration(self.config.period), self._on_timer)
         self._diag_timer = rospy.Timer(rospy.Duration(1.0), self._on_diag)
 
@@ -210,11 +219,25 @@ class FollowerNode:
                 # stamped at exposure (a camera driver's header), judged fresh by its decode's end
                 self.follower.observe(msg.header.stamp.to_sec() or arrival, result, received=now)
 
+    def _on_odom(self, msg: Odometry) -> None:
+        twist = msg.twist.twist
+        u = np.array([twist.linear.x, twist.angular.z], dtype=np.float64)
+        with self._lock:
+            self._odom = (rospy.get_time(), u) if np.isfinite(u).all() else None
+
+    def _own_velocity(self, now: float) -> np.ndarray | None:
+        """The base's measured velocity if odometry arrived within the last half second (else None)."""
+        odom = self._odom
+        if odom is None or not 0.0 <= now - odom[0] <= _ODOM_MAX_AGE:
+            return None
+        return odom[1]
+
     def _on_timer(self, _event: object) -> None:
         with self._lock:
             if self.follower is None:
                 return
-            cmd = self.follower.step(rospy.get_time(), self.s_bar)
+            now = rospy.get_time()
+            cmd = self.follower.step(now, self.s_bar, own_velocity=self._own_velocity(now))
             s_meas, u_hat = self.follower.s_meas, self.follower.u_hat
         twist = Twist()
         twist.linear.x, twist.angular.z = float(cmd[0]), float(cmd[1])
