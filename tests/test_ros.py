@@ -278,7 +278,7 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
 
 
 def test_launch_files_resolve_with_the_shipped_package(ros_env):
-    from oisac.cli.main import ros_environment
+    from oisac.cli.tools import ros_environment
 
     env = dict(ros_environment(), ROS_MASTER_URI=ros_env[0]["ROS_MASTER_URI"])
     out = subprocess.run(

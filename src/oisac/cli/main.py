@@ -29,6 +29,7 @@ from oisac.cli.checks import (
     regular_file,
 )
 from oisac.cli.run import run, tune_ekf
+from oisac.cli.tools import keygen, ros_sim
 from oisac.errors import OisacError
 from oisac.files import one_line
 from oisac.link.auth import DEFAULT_SALT, LinkKey
@@ -299,38 +300,6 @@ def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = N
     return 0
 
 
-def ros_environment() -> dict[str, str]:
-    """Environment for roslaunch: oisac's ROS package on ROS_PACKAGE_PATH, this Python first on PATH."""
-    from importlib import resources
-
-    pkg = str(resources.files("oisac.ros") / "package")
-    env = dict(os.environ)
-    env["ROS_PACKAGE_PATH"] = os.pathsep.join(p for p in (pkg, env.get("ROS_PACKAGE_PATH", "")) if p)
-    env["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), env.get("PATH", "")))
-    return env
-
-
-def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") -> int:
-    """Start the simulated loop over ROS (master, simulated pair, leader screen, follower).
-
-    Returns:
-        roslaunch's exit code.
-    """
-    import shutil
-    import subprocess
-
-    from oisac.cli.run import resolve_scenario
-
-    resolve_scenario(scenario)  # a bad scenario is reported here, before ROS starts
-    if shutil.which("roslaunch") is None:
-        raise OisacError(
-            "roslaunch not found: install ROS 1 from Debian (apt install python3-roslaunch python3-rospy "
-            "python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-std-msgs)"
-        )
-    args = ["roslaunch", "oisac", launch_file, f"scenario:={scenario}", f"follower:={follower}"]
-    return subprocess.call(args, env=ros_environment())
-
-
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (``oisac run: error: ...``), exit code 2."""
 
@@ -442,35 +411,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--video", type=Path, help="MP4 of the follower's camera with detections")
     return p
-
-
-def keygen(output: Path | None, passphrase: bool, salt: str, stdin: TextIO | None = None) -> int:
-    """Write a new link key as hex: 256 random bits, or scrypt of a passphrase read from ``stdin``.
-
-    The file is created with mode 0600 and is never overwritten.
-    """
-    if passphrase:
-        source = stdin or sys.stdin
-        if source.isatty():
-            import getpass
-
-            text = getpass.getpass("passphrase: ")
-        else:
-            text = source.readline(1024).rstrip("\n")
-        key = LinkKey.from_passphrase(text, salt)
-    else:
-        key = LinkKey.generate()
-    if output is None:
-        print(key.hex())
-        return 0
-    try:
-        fd = os.open(output, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except OSError as err:
-        raise OisacError(f"cannot create key file {output}: {err.strerror}") from None
-    with os.fdopen(fd, "w") as fh:
-        fh.write(key.hex() + "\n")
-    print(f"wrote a {len(key.secret) * 8}-bit key to {output}", file=sys.stderr)
-    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
