@@ -146,3 +146,15 @@ def test_parameters_are_checked():
         DetectorParams(audit_every=True)  # type: ignore[arg-type]
     with pytest.raises(InputError, match="params"):
         Receiver(params={"max_candidates": 4})  # type: ignore[arg-type]
+
+
+def test_screen_ordering_one_by_one_matches_the_batched_one(monkeypatch):
+    from oisac.link import assembly
+
+    rng = np.random.default_rng(11)
+    centres = rng.uniform(0, 640, (12, 2))
+    shorts = {(int(a), int(b)) for a, b in rng.integers(0, 12, (40, 2)) if a < b}
+    matchings = rng.integers(0, 12, (30, 4))
+    few = assembly._short_sided(centres, matchings, shorts)
+    monkeypatch.setattr(assembly, "_FEW", 0)
+    assert np.array_equal(assembly._short_sided(centres, matchings, shorts), few)

@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 
 __all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "nearest_quad", "rank_quads"]
 
+_FEW = 16  # up to this many, screens are ordered one by one (numpy's set-up costs more)
+
 
 def long_short_cycles(longs: list[tuple[int, int]], shorts: set[tuple[int, int]], cap: int) -> np.ndarray:
     """Pairs of opposite long edges that close a long-short-long-short cycle, (M, 4) indices.
@@ -116,18 +118,14 @@ def rank_quads(
     """
     if len(matchings) == 0:
         return []
-    pts = centres[matchings]  # (M, 4, 2)
-    order = _order_quads(pts)
-    ok = order[:, 0] >= 0
-    quads = np.take_along_axis(matchings, np.maximum(order, 0), axis=1)[ok]
-    n = len(centres)
-    short_keys = np.array([min(p) * n + max(p) for p in shorts], dtype=np.intp)
-    ac = np.minimum(quads[:, 0], quads[:, 2]) * n + np.maximum(quads[:, 0], quads[:, 2])
-    bd = np.minimum(quads[:, 1], quads[:, 3]) * n + np.maximum(quads[:, 1], quads[:, 3])
-    quads = quads[np.isin(ac, short_keys) & np.isin(bd, short_keys)]
+    quads = _short_sided(centres, matchings, shorts)
     counters["screens"] = counters.get("screens", 0) + len(quads)
     if len(quads) == 0:
         return []
+    counters["duplicate_checks"] = counters.get("duplicate_checks", 0) + len(quads)
+    if len(quads) == 1:
+        return [(int(quads[0, 0]), int(quads[0, 1]), int(quads[0, 2]), int(quads[0, 3]))]
+    n = len(centres)
     q = centres[quads]
     if previous is not None:
         score = np.abs(q - previous[None]).sum(axis=(1, 2))
@@ -137,13 +135,52 @@ def rank_quads(
         score = -0.5 * np.abs((x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1))
     rank = np.lexsort((*quads.T[::-1], score))  # ties: by indices, for a stable order
     quads = quads[rank]
-    counters["duplicate_checks"] = counters.get("duplicate_checks", 0) + len(quads)
     if len(quads) > 1:
         ids = marker_ids(centres, sizes, params.duplicate_tolerance)[quads]
         key = ((ids[:, 0] * n + ids[:, 1]) * n + ids[:, 2]) * n + ids[:, 3]  # one integer a screen
         _, first = np.unique(key, return_index=True)
         quads = quads[np.sort(first)]
     return [(int(a), int(b), int(c), int(d)) for a, b, c, d in quads]
+
+
+def _short_sided(centres: np.ndarray, matchings: np.ndarray, shorts: set[tuple[int, int]]) -> np.ndarray:
+    """(K, 4) rows of (M, 4) matchings put in A, B, C, D order, convex, with A-C and B-D short edges."""
+    if len(matchings) <= _FEW:  # a few: one by one is quicker than numpy's set-up
+        edges = {(min(p), max(p)) for p in shorts}
+        rows = []
+        for row in matchings.tolist():
+            one = _order_quad(centres[row])
+            if one is None:
+                continue
+            a, b, c, d = (row[k] for k in one)
+            if (min(a, c), max(a, c)) in edges and (min(b, d), max(b, d)) in edges:
+                rows.append((a, b, c, d))
+        return np.array(rows, dtype=np.intp).reshape(-1, 4)
+    order = _order_quads(centres[matchings])
+    ok = order[:, 0] >= 0
+    quads = np.take_along_axis(matchings, np.maximum(order, 0), axis=1)[ok]
+    n = len(centres)
+    short_keys = np.array([min(p) * n + max(p) for p in shorts], dtype=np.intp)
+    ac = np.minimum(quads[:, 0], quads[:, 2]) * n + np.maximum(quads[:, 0], quads[:, 2])
+    bd = np.minimum(quads[:, 1], quads[:, 3]) * n + np.maximum(quads[:, 1], quads[:, 3])
+    return np.asarray(quads[np.isin(ac, short_keys) & np.isin(bd, short_keys)], dtype=np.intp)
+
+
+def _order_quad(pts: np.ndarray) -> list[int] | None:
+    """Positions of A (top-left), B (top-right), C, D among four points; None if not convex."""
+    by_y = np.argsort(pts[:, 1], kind="stable").tolist()
+    top = sorted(by_y[:2], key=lambda n: pts[n, 0])
+    bottom = sorted(by_y[2:], key=lambda n: pts[n, 0])
+    order = [top[0], top[1], bottom[0], bottom[1]]
+    ring = pts[[order[0], order[1], order[3], order[2]]].tolist()
+    signs = set()
+    for k in range(4):  # sign of the turn at each corner
+        (x0, y0), (x1, y1), (x2, y2) = ring[k], ring[(k + 1) % 4], ring[(k + 2) % 4]
+        cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)
+        signs.add(cross > 0 if cross != 0 else None)
+    if None in signs or len(signs) > 1:
+        return None
+    return order
 
 
 def _order_quads(pts: np.ndarray) -> np.ndarray:

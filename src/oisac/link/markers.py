@@ -23,6 +23,8 @@ from oisac.link.refine import sample
 
 __all__ = ["MarkerCandidate", "find_candidates", "find_screen", "stripe_score"]
 
+_FEW_NESTS = 32  # up to this many nested contours, nests are walked one by one
+
 
 @dataclass(frozen=True)
 class MarkerCandidate:
@@ -210,8 +212,21 @@ def _nest_depth(
     its nest if its box centre (``centres``, (N, 2)) is within ``tolerance`` outer sizes of
     the encloser's.
     """
-    if np.count_nonzero(ok) < 2:
-        return np.zeros(len(parent), dtype=np.intp)
+    depth = np.zeros(len(parent), dtype=np.intp)
+    cands = np.flatnonzero(ok)
+    if cands.size < 2:
+        return depth
+    if cands.size <= _FEW_NESTS:
+        # a few candidates: walk up from each (largest first, so an encloser's depth is known)
+        size = np.sqrt(np.maximum(areas, 0.0))
+        par = parent.tolist()
+        for i in cands[np.argsort(-areas[cands], kind="stable")].tolist():
+            j = par[i]
+            while j >= 0 and not ok[j]:
+                j = par[j]
+            if j >= 0 and np.hypot(*(centres[i] - centres[j])) < tolerance * size[j]:
+                depth[i] = depth[j] + 1
+        return depth
     # nearest strict ancestor that is a candidate (or -1), by pointer doubling: a non-candidate
     # ancestor's own pointer stops at the same candidate
     up = parent.astype(np.intp).copy()
@@ -224,7 +239,7 @@ def _nest_depth(
     near = np.hypot(*(centres - centres[anc]).T) < tolerance * size[anc]
     link = np.where((up >= 0) & ok & near, up, -1)
     # depth = length of the chain of concentric links above, by pointer doubling too
-    depth = (link >= 0).astype(np.intp)
+    depth = (link >= 0).astype(np.intp)  # (replaces the zeros)
     jump = link.copy()
     while (jump >= 0).any():
         j = np.maximum(jump, 0)
