@@ -59,16 +59,17 @@ def test_a_relay_standing_in_the_leaders_place_passes_only_if_nearly_live():
 
 
 @pytest.mark.parametrize("claim", [0.3, 0.45, 0.6])
-def test_a_stationary_liar_is_distrusted_before_the_follower_comes_near(claim):
+def test_a_stationary_liar_is_distrusted_and_the_follower_falls_back_on_sensing(claim):
     attack = at.stationary_liar(claim)
     log = at.run_attack(attack, seed=1)
     row = at.judge(attack, log)
     # without the cross-checks the follower closed to 0.43 m (0.3 m/s) and 0.19 m (0.6 m/s)
     assert row["min_distance_m"] > 0.55
-    t, trusted, v = log.column("t"), log.column("trusted"), log.column("v_f")
+    t, trusted = log.column("t"), log.column("trusted")
     assert trusted[t < 1.0].all()  # an honest standing leader first
     assert not trusted[-10:].any()  # then it keeps lying and stays distrusted
-    assert np.all(v[-10:] == 0.0)
+    # on sensing alone the follower goes back to its set-point behind the standing screen
+    assert abs(log.column("distance")[-1] - 0.75) < 0.05
 
 
 @pytest.mark.parametrize("attack", [at.two_frame_loop(), at.frozen_paper_screen()], ids=["loop", "frozen"])

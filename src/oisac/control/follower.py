@@ -266,7 +266,10 @@ class Follower:
         if packet is None or not (math.isfinite(packet.v) and math.isfinite(packet.omega)):
             return
         if cfg.crosscheck:
-            if not self._packets.fresh(t, packet, cfg.packet_hold_time, self._sources.verdict):
+            # agreement counts only from a source that is trusted (a distrusted one may agree
+            # by chance while its claims are being re-checked)
+            agrees = self._sources.verdict if self._sources.trusted(t) else False
+            if not self._packets.fresh(t, packet, cfg.packet_hold_time, agrees):
                 return
         elif packet.seq is not None and packet.seq == self._last_seq:
             return  # the same frame again: nothing new from the leader
@@ -307,10 +310,17 @@ class Follower:
             return coast[1].copy()  # a moving start before the first frame: keep going
         distrusted = cfg.crosscheck and not self._sources.trusted(t)
         self.trusted = not distrusted
-        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link or distrusted:
-            # no fresh measurement (or, for oisac, no fresh packet, or a source whose motion
-            # contradicts its packets): stop within the smoother's limits
+        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
+            # no fresh measurement (or, for oisac, no fresh packet): stop within the
+            # smoother's limits
             target = np.zeros(2)
+        elif distrusted:
+            # the packets contradict the leader's measured motion: sensing alone, the leader's
+            # velocity as the camera sees it (standing, until a fit exists)
+            seen = self._sources.track.observed_velocity(self._sources.params.fit_span)
+            lim = cfg.limits.velocity
+            u_seen = np.zeros(2) if seen is None else np.clip(seen, -lim, lim)
+            target = control_law(self.s_meas, s_bar, u_seen, cfg.gains, cfg.limits)
         else:
             target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits)
         if self._safety is not None and self.s_meas is not None:

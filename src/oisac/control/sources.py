@@ -13,8 +13,9 @@ re-showing its keyed frames, or a poster with a data matrix pasted from it. Per 
 3. without a track, takes the one newest counter; two screens with the same newest counter (a
    pasted matrix) are ambiguous and neither is used;
 4. adds the chosen pose and its packet's claimed velocity to the track and runs the motion test;
-   after ``TrackParams.strikes`` failures in a row the source is distrusted: the track is
-   dropped, and until a new track has shown consistent motion the follower stops.
+   after ``TrackParams.strikes`` failures in a row the source is distrusted: its claims are
+   dropped, and until they have agreed with its motion for a whole window again the follower
+   runs on sensing alone (the leader's velocity as the camera sees it).
 
 Every decision is counted in :attr:`SourceMonitor.counts` (the follower's diagnostics).
 """
@@ -79,7 +80,7 @@ class SourceMonitor:
         own: The follower's own path in its odometry frame.
         params: The track's error budget.
         link_latency: Seconds a packet's velocity is older than its frame (its claim starts then).
-        distrust_hold: Seconds the follower stays stopped after a source was distrusted.
+        distrust_hold: Seconds the follower ignores the packets after a source was distrusted.
     """
 
     intrinsics: CameraIntrinsics
@@ -112,7 +113,7 @@ class SourceMonitor:
 
     def _candidates(self, result: RxResult) -> list[_Candidate]:
         raw: list[tuple[np.ndarray, Packet | None, int | None]] = [
-            (s.points, s.packet, s.counter) for s in getattr(result, "sightings", ())
+            (s.points, s.packet, s.counter) for s in result.sightings
         ]
         if not raw and result.points is not None:
             raw = [(result.points, result.packet, None)]
