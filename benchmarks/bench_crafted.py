@@ -10,8 +10,9 @@ video of ``--frames`` images (the receiver keeps its state: rotation and look-al
 the table gives the median and the worst image, the frame the leader was first decoded in,
 and the worst image with a cold receiver (a new one for each image).
 
-Each image is timed ``--repeats`` times on copies of the receiver and the least time is kept,
-so that other processes on a shared machine do not count. OpenCV runs on one thread.
+Each image is timed ``--repeats`` times on copies of the receiver (garbage collection off
+during the call) and the least time is kept, so that other processes on a shared machine do
+not count. OpenCV runs on one thread.
 
 Run:  python benchmarks/bench_crafted.py [--normal 300] [--frames 30] [--repeats 5] [--markdown FILE]
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import gc
 import math
 import sys
 import time
@@ -47,9 +49,14 @@ def _timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult
     best, result, after = math.inf, None, rx
     for _ in range(repeats):
         trial = copy.deepcopy(rx)
-        t0 = time.perf_counter()
-        r = trial.receive(img)
-        dt = time.perf_counter() - t0
+        gc.collect()  # the copies' garbage must not be collected inside the timed call
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            r = trial.receive(img)
+            dt = time.perf_counter() - t0
+        finally:
+            gc.enable()
         if dt < best:
             best, result, after = dt, r, trial
     assert result is not None

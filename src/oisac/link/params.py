@@ -114,6 +114,9 @@ class DetectorParams:
     # --- per-image budgets ---
     max_screens: int = 4
     """Screens per image whose packet is decoded (with a key: put to the MAC check)."""
+    max_decodes_cluttered: int = 2
+    """Copy decodings per image in clutter (a pass over ``max_candidates``), with a key or not:
+    the look-alikes take their turns over frames instead."""
     max_keyed_decodes: int = 4
     """With a key: copy decodings per image (each a forgery chance: the per-image bound)."""
     max_decodes: int = 4
@@ -159,6 +162,7 @@ class DetectorParams:
             "max_quads",
             "retrack_after",
             "max_screens",
+            "max_decodes_cluttered",
             "max_keyed_decodes",
             "max_decodes",
             "audit_every",

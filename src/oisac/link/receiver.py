@@ -48,6 +48,7 @@ MAX_KEYED_SCREENS = DEFAULT_PARAMS.max_screens
 #: With a key, copy decodings (combined or single copies, each up to 3 Reed-Solomon tries and
 #: 2 counters at the MAC check) per image: the per-image forgery bound is this many times one's.
 MAX_KEYED_DECODES = DEFAULT_PARAMS.max_keyed_decodes
+_RANK_SUBS = [0, 2, 4, 6, 8]  # of a cell's 3 x 3 sub-samples: the corners and the centre
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ class _Image:
     """Book-keeping of one image's search: what was decoded, what is left, how much work."""
 
     budget: list[int]  # copy decodings left (one-element list, decremented by the copies)
+    budget_start: int
     counters: dict[str, int]
     tried: list[np.ndarray] = field(default_factory=list)  # points of the screens decoded
     audit: bool = False  # keyed and tracking: search the whole image too
@@ -118,6 +120,8 @@ class Receiver:
         self._fft = FftModem()
         n = (self.layout.cells_x, self.layout.rows_total) if self.mode is Mode.DEFAULT else (self._fft.n,) * 2
         self._sample_screen = cell_samples(self.layout.data_rect_px, *n)
+        # for ranking screens, each cell's centre and four corners of its inner half
+        self._rank_samples = self._sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
@@ -166,7 +170,7 @@ class Receiver:
         budget = self.params.max_keyed_decodes if keyed else self.params.max_decodes
         tracking = self._rings is not None or self._last is not None
         state = _Image(
-            [budget], {}, audit=keyed and tracking and self._since_full + 1 >= self.params.audit_every
+            [budget], budget, {}, audit=keyed and tracking and self._since_full + 1 >= self.params.audit_every
         )
         self._frame += 1
         self._failed.forget(self._frame)
@@ -235,13 +239,10 @@ class Receiver:
         found, result, _ = primary
         self._track_fails = 0 if result.packet is not None else self._track_fails + 1
         self._last, self._rings, self._last_size = found.points, found.rings, found.size
-        if (
-            self.verifier is not None
-            and not good
-            and (not found.tracked or self._track_fails >= self.params.retrack_after)
-        ):
-            # with a key, only an authenticated screen is worth following: a look-alike found
-            # cold would spend the next image's budget first
+        cold_look_alike = self.verifier is not None and not found.tracked
+        if not good and (cold_look_alike or self._track_fails >= self.params.retrack_after):
+            # only a screen that decodes is worth following: a look-alike would spend the next
+            # image's budget first (with a key, one found cold is not followed at all)
             self._last = self._rings = None
         return replace(result, timings=timings, sightings=sightings, counters=state.counters)
 
@@ -283,7 +284,8 @@ class Receiver:
         t = time.perf_counter()
         gray = frame.full()
         timings["gray"] += time.perf_counter() - t
-        if self._last is not None:
+        if self._last is not None and self._track_fails < self.params.retrack_after:
+            # (a tracked screen that keeps failing would only be found there again)
             for found in self._search(gray, self._window(self._last, gray.shape), timings, state, more):
                 yield found, gray
         state.full = True
@@ -336,6 +338,8 @@ class Receiver:
             if window is None and len(cands) >= p.max_candidates:
                 self._cluttered = True
                 state.counters["cluttered"] = 1
+                used = state.budget_start - state.budget[0]
+                state.budget[0] = max(0, min(state.budget[0], p.max_decodes_cluttered - used))
             t = time.perf_counter()
             for found in self._match(gray, cands, window is not None, state, rotation):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
@@ -376,8 +380,13 @@ class Receiver:
             # without long-edge stripes, the sides of two neighbouring screens also make a
             # quadruple, whose inside is the gap between them: real data is black and white,
             # in cells of one level each, and its copies alike
-            alike, data = data_scores(gray, hom[ok], self._sample_screen, self.layout.copies, p, self._warp())
-            ok = ok[np.lexsort((-data, ~alike))]
+            alike, data = data_scores(
+                gray, hom[ok], self._rank_samples, self.layout.copies, p, self._warp(), len(_RANK_SUBS)
+            )
+            # screens that failed recently still go after the others (least recently first)
+            sizes = np.array([np.mean([c.size for c in quads[n]]) for n in ok.tolist()])
+            failed = self._failed.failed_at(coarse[ok].mean(axis=1), sizes)
+            ok = ok[np.lexsort((-data, ~alike, failed))]
         for n in ok[: p.max_quads].tolist():
             quad = quads[n]
             points, rings = coarse[n], None

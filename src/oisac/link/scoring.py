@@ -120,16 +120,18 @@ def data_scores(
     copies: int,
     params: DetectorParams,
     warp: Warp | None = None,
+    per_cell: int = 9,
 ) -> tuple[np.ndarray, np.ndarray]:
     """How much each screen's data area looks like data: ``(alike, score)``, both (M,).
 
     Args:
         gray: (H, W) uint8 image.
         hom: (M, 3, 3) homographies from screen pixels to ideal image pixels.
-        cell_samples: (cells * 9, 2) screen points, nine sub-samples per data cell, cell-major.
+        cell_samples: (cells * k, 2) screen points, ``k`` sub-samples per data cell, cell-major.
         copies: Copies of the packet stacked in the matrix (1: no copy check).
         params: ``min_copy_agreement``.
         warp: Optional map of ideal to raw pixels (lens distortion).
+        per_cell: Sub-samples per cell in ``cell_samples``.
 
     Returns:
         ``alike``: the copies' cells agree; ``score``: white-black spread of the cells times
@@ -137,7 +139,7 @@ def data_scores(
         level; the gap between two screens, or a tiled wall, is not cut into such cells).
     """
     m = len(hom)
-    sub = _sample_all(gray, _project(hom, cell_samples), warp).reshape(m, -1, 9)
+    sub = _sample_all(gray, _project(hom, cell_samples), warp).reshape(m, -1, per_cell)
     means = sub.mean(axis=2)  # (M, cells)
     ordered = np.sort(means, axis=1)
     half = ordered.shape[1] // 2
