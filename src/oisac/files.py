@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import stat
 import struct
+import tempfile
 from pathlib import Path
 
 from oisac.errors import InputError, OisacError
@@ -30,6 +31,7 @@ __all__ = [
     "read_bounded",
     "read_head",
     "read_image_bytes",
+    "write_text_atomic",
 ]
 
 #: Largest configuration file read (camera_info, scenario): 64 KiB (the shipped ones are < 1 KiB).
@@ -326,3 +328,23 @@ def read_image_bytes(path: str | os.PathLike[str], limit: int = MAX_IMAGE_BYTES)
     data = read_bounded(path, limit, "image")
     check_image(data, str(Path(path)))
     return data
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (a temporary file renamed over it).
+
+    The file gets the mode an ordinary ``open`` would give it (0666 less the umask, e.g.
+    0644), not the 0600 of the temporary file.
+    """
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

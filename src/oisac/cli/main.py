@@ -300,6 +300,16 @@ def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = N
     return 0
 
 
+def _version() -> str:
+    """The installed package's version (``unknown`` when run from a source tree not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("oisac")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (``oisac run: error: ...``), exit code 2."""
 
@@ -310,6 +320,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--version", action="version", version=f"oisac {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser("frame", help="render the screen frame for one packet")

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import zlib
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -24,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from oisac.errors import InputError
+from oisac.files import write_text_atomic
 from oisac.link.codec import DEFAULT_VALUE_BITS, PAPER_VALUE_BITS
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
@@ -223,10 +222,7 @@ def _point_seed(seed: int, task: tuple[str, str, float, float], preset_name: str
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=True)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1, allow_nan=True))
 
 
 def run_link_bench(

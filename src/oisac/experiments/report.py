@@ -11,7 +11,6 @@ import json
 import math
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -27,6 +26,7 @@ from oisac.experiments import link_bench as lb
 from oisac.experiments.goals import BRAKING_FOLLOWERS, braking_levels, cell, fmt, goals, headline, num
 from oisac.experiments.plots import plot_braking, plot_run_pair
 from oisac.experiments.security import forgery_campaign
+from oisac.files import write_text_atomic
 from oisac.link.receiver import MAX_KEYED_DECODES
 from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog
@@ -65,10 +65,7 @@ def json_ready(data: Any) -> Any:
 
 
 def _atomic_json(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(json_ready(data), fh, indent=1, allow_nan=False)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(json_ready(data), indent=1, allow_nan=False))
 
 
 def _machine() -> str:

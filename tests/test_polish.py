@@ -1,0 +1,33 @@
+"""Small things a new user meets: the version, and files written with ordinary modes."""
+
+import json
+import os
+import stat
+
+import pytest
+
+from oisac.cli.main import main
+from oisac.experiments.link_bench import _write_json_atomic
+from oisac.experiments.report import _atomic_json
+from oisac.files import write_text_atomic
+
+
+def test_version_prints_the_package_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith("oisac ") and out != "oisac unknown"
+
+
+@pytest.mark.parametrize("writer", [write_text_atomic, _atomic_json, _write_json_atomic])
+def test_results_are_written_whole_with_the_umask_mode(tmp_path, writer):
+    old = os.umask(0o022)
+    try:
+        path = tmp_path / "metrics.json"
+        writer(path, {"a": 1} if writer is not write_text_atomic else '{"a": 1}')
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # not mkstemp's 0600
+    assert json.loads(path.read_text()) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]  # no temporary left
