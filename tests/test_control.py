@@ -12,7 +12,7 @@ from oisac.control.law import Gains, VelocityLimits, control_law, formation_erro
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.visibility import VisibilityLimits, check_visibility
 from oisac.errors import InputError
-from oisac.sim.kinematics import F_matrix, relative_pose, unicycle_step, world_leader
+from oisac.core.kinematics import F_matrix, relative_pose, unicycle_step, world_leader
 
 # Paper experiment 1: leader on a circle, s0 and s_bar as printed.
 UL_CIRCLE = (0.125, 0.1)

@@ -11,7 +11,7 @@ import pytest
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
 from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings
-from oisac.sim.kinematics import wrap_angle
+from oisac.core.kinematics import wrap_angle
 
 DT = 0.1  # 10 Hz measurements and commands, s
 NOISE = np.array([0.01, 0.01, 0.02])  # matched to LeaderEkfSettings' r_xy, r_xy, r_gamma

@@ -1,4 +1,4 @@
-"""Tests of the unicycle and relative kinematics (oisac.sim.kinematics), against closed forms."""
+"""Tests of the unicycle and relative kinematics (oisac.core.kinematics), against closed forms."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from oisac.errors import InputError
-from oisac.sim.kinematics import (
+from oisac.core.kinematics import (
     F_matrix,
     G_matrix,
     relative_kinematics,

@@ -48,7 +48,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
-from oisac.sim.kinematics import wrap_angle
+from oisac.core.kinematics import wrap_angle
 
 __all__ = ["Follower", "FollowerConfig"]
 

@@ -10,7 +10,7 @@ import numpy.typing as npt
 
 from oisac.control.law import VelocityLimits
 from oisac.errors import InputError
-from oisac.sim.kinematics import check_positive, check_vector
+from oisac.core.kinematics import check_positive, check_vector
 
 __all__ = ["PaperGate", "PlausibilityGate"]
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from oisac.sim.kinematics import F_matrix, check_positive, check_vector, wrap_angle
+from oisac.core.kinematics import F_matrix, check_positive, check_vector, wrap_angle
 
 __all__ = ["Gains", "VelocityLimits", "control_law", "formation_error"]
 

@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oisac.errors import InputError
-from oisac.sim.kinematics import check_positive, check_vector
+from oisac.core.kinematics import check_positive, check_vector
 
 __all__ = ["VelocitySmoother"]
 

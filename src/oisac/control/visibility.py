@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy.typing as npt
 
 from oisac.errors import InputError
-from oisac.sim.kinematics import check_positive, check_vector
+from oisac.core.kinematics import check_positive, check_vector
 
 __all__ = ["VisibilityLimits", "VisibilityReport", "check_visibility"]
 

@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
-from oisac.sim.kinematics import check_vector, wrap_angle
+from oisac.core.kinematics import check_vector, wrap_angle
 
 __all__ = ["LeaderEkf", "LeaderEkfSettings"]
 

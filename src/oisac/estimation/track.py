@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oisac.errors import InputError
-from oisac.sim.kinematics import unicycle_advance, wrap_angle
+from oisac.core.kinematics import unicycle_advance, wrap_angle
 
 __all__ = ["LeaderTrack", "OwnPath", "TrackParams"]
 

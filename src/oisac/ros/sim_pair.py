@@ -31,7 +31,7 @@ from oisac.ros.convert import array_to_image, image_to_array, intrinsics_to_came
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
-from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
+from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
 from oisac.sim.scenario import builtin_scenarios, load_scenario
 
 __all__ = ["SimPairNode", "main"]

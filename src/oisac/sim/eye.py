@@ -27,7 +27,7 @@ from oisac.sensing.geometry import Mount, RelativePose
 from oisac.sim.adversary import Adversary
 from oisac.sim.camera_model import CameraEffects
 from oisac.sim.display import Message
-from oisac.sim.kinematics import relative_pose
+from oisac.core.kinematics import relative_pose
 from oisac.sim.robot import TiltedCamera, Trial
 from oisac.sim.scenario import Fault, Scenario
 

@@ -36,7 +36,7 @@ from oisac.sensing.geometry import Mount
 from oisac.sim.adversary import Adversary
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.eye import Eye
-from oisac.sim.kinematics import relative_pose, unicycle_advance, world_leader
+from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
 from oisac.sim.scenario import Scenario
 
