@@ -55,6 +55,8 @@ def _check_bounded(r: RxResult, keyed: bool) -> None:
     assert c.get("refines", 0) <= passes * P.max_quads
     assert c.get("decoded", 0) <= P.max_screens
     assert c["copy_decodes"] <= (P.max_keyed_decodes if keyed else P.max_decodes)
+    if c.get("cluttered"):
+        assert c["copy_decodes"] <= P.max_decodes_cluttered
 
 
 @pytest.mark.parametrize("keyed", [False, True])

@@ -182,7 +182,7 @@ class Receiver:
             if self.verifier is not None:
                 self.verifier.end_image()
         state.counters["audit"] = int(state.audit)
-        state.counters["copy_decodes"] = budget - state.budget[0]
+        state.counters["copy_decodes"] = state.budget_start - state.budget[0]
         self._since_full = 0 if state.full else self._since_full + 1
         result = self._conclude(state, timings)
         timings["total"] = time.perf_counter() - t0
@@ -339,7 +339,9 @@ class Receiver:
                 self._cluttered = True
                 state.counters["cluttered"] = 1
                 used = state.budget_start - state.budget[0]
-                state.budget[0] = max(0, min(state.budget[0], p.max_decodes_cluttered - used))
+                left = max(0, min(state.budget[0], p.max_decodes_cluttered - used))
+                state.budget_start -= state.budget[0] - left  # so that the count stays true
+                state.budget[0] = left
             t = time.perf_counter()
             for found in self._match(gray, cands, window is not None, state, rotation):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
