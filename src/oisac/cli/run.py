@@ -99,14 +99,19 @@ def run(
     """Run one scenario (a TOML file, a built-in name or ``braking_v<v>``) and write its log.
 
     Writes ``<name>_<follower>.csv`` (10 Hz: truth, measurements, packets, commands),
-    ``<name>_<follower>_frames.csv`` and ``<name>_<follower>.json`` (summary), and with
-    ``video`` an MP4 of the follower's camera with the detected points drawn. The EKF follower
+    ``<name>_<follower>_frames.csv``, ``<name>_<follower>.json`` (summary) and
+    ``<name>_<follower>.mcap`` (for Foxglove: every decoded camera frame with its detections,
+    the poses, commands, packets, formation error and diagnostics; see :mod:`oisac.logs`,
+    written as the run goes), and with ``video`` an MP4 of the follower's camera with the
+    detected points drawn. The EKF follower
     uses the tuned settings (``oisac tune-ekf``) and every camera frame. Prints the summary,
     with the scenario's headline figure, as one line of JSON.
     """
     out = out or sys.stdout
     from oisac.experiments import ekf_tuning as et
     from oisac.experiments.report import write_log_csv
+    from oisac.logs.draw import annotate
+    from oisac.logs.mcap_log import McapLog
     from oisac.sim.robot import RobotModel
     from oisac.sim.runner import RunLog, simulate
 
@@ -122,35 +127,28 @@ def run(
     if not _FILE_STEM.fullmatch(stem):  # a scenario built in code, not parsed from a file
         raise InputError(f"scenario name {sc.name[:80]!r} is not a plain file name")
     writer = None
-    hook = None
     if video is not None:
         output_file(video, "--video")
         fourcc = cv2.VideoWriter.fourcc(*"mp4v")
         writer = cv2.VideoWriter(str(video), fourcc, sc.camera.fps, (640, 480))
         if not writer.isOpened():
             raise OisacError(f"cannot write video {video}")
-
-        def hook(t: float, image: np.ndarray, result: RxResult) -> None:
-            frame_img = image.copy()
-            if result.points is not None:
-                for (u, v), name in zip(result.points, "ABCD", strict=True):
-                    cv2.circle(frame_img, (round(u), round(v)), 4, (0, 0, 255), 1, cv2.LINE_AA)
-                    cv2.putText(
-                        frame_img,
-                        name,
-                        (round(u) + 5, round(v) - 5),
-                        cv2.FONT_HERSHEY_SIMPLEX,
-                        0.4,
-                        (0, 0, 255),
-                        1,
-                    )
-            label = f"t={t:5.2f}s {result.status}" + (
-                "" if result.packet is None else f" v={result.packet.v:+.3f} w={result.packet.omega:+.3f}"
-            )
-            cv2.putText(frame_img, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1)
-            writer.write(frame_img)
-
     log = RunLog(sc, follower)
+    mcap_path = out_dir / f"{stem}.mcap"
+    meta = {"scenario": sc.name, "follower": follower, "robot": robot, "seed": str(seed)}
+    try:
+        mcap = McapLog(mcap_path, meta)
+    except OSError as err:
+        if writer is not None:
+            writer.release()
+        raise OisacError(f"cannot write {mcap_path}: {err.strerror or err}") from None
+
+    def hook(t: float, image: np.ndarray, result: RxResult) -> None:
+        mcap.add_rows(log.rows)  # the control steps so far, then the frame: the file in time order
+        mcap.add_frame(t, image, result, log.frames[-1] if log.frames else None)
+        if writer is not None:
+            writer.write(annotate(t, image, result))
+
     try:
         log = simulate(
             sc,
@@ -170,6 +168,10 @@ def run(
     finally:
         if writer is not None:
             writer.release()
+        try:
+            mcap.add_rows(log.rows)
+        finally:
+            mcap.close()
     info = run_summary(log)
     try:
         write_log_csv(log, out_dir / f"{stem}.csv")
