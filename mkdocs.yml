@@ -5,6 +5,8 @@ site_description: >-
 docs_dir: docs
 site_dir: build/site
 strict: true
+hooks:
+  - docs/_ext/readme_include.py  # pages take their text from README.md
 exclude_docs: |
   /_ext/
 

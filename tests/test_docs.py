@@ -8,11 +8,13 @@ not render, or a docstring that mkdocstrings cannot parse.
 from __future__ import annotations
 
 import html
+import importlib.util
 import os
 import re
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -20,6 +22,19 @@ import oisac.control.safety
 import oisac.link.receiver
 
 ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+
+
+def _load_hook() -> ModuleType:
+    """The docs' MkDocs hook (``docs/_ext/readme_include.py``), which is not a package module."""
+    spec = importlib.util.spec_from_file_location("readme_include", DOCS / "_ext" / "readme_include.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+readme_include = _load_hook()
 
 PAGES = [
     "index.html",
@@ -107,3 +122,52 @@ def test_nothing_is_fetched_from_the_network(site: Path) -> None:
     for page in PAGES:
         raw = (site / page).read_text(encoding="utf-8")
         assert not re.search(r"<(link|script)[^>]+(href|src)=\"https?://", raw), page
+
+
+def test_pages_carry_the_readme_text(site: Path) -> None:
+    """Included parts arrive whole: the README's measured tables are on the pages."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    link = _text(site / "link/index.html")
+    for row in ("paper's Table I", "paper's Table II", "oisac tracked", "packet loss, this receiver"):
+        assert row in readme and row in link
+    assert "Braking distance" in _text(site / "experiments/index.html")
+    assert "What remains open" in _text(site / "security/index.html")
+    assert "roslaunch oisac follower.launch" in _text(site / "robots/index.html")
+
+
+def test_readme_directive_that_matches_nothing_is_an_error() -> None:
+    lines = ["# Title", "", "## Part", "text", "### Sub", "more", "## Next", "after"]
+    assert readme_include.extract(lines, 'heading="Part" shift=-1') == "# Part\ntext\n## Sub\nmore"
+    assert readme_include.extract(lines, 'heading="Part" from="more"') == "more"
+    assert readme_include.extract(lines, 'heading="Part" drop_heading to="### Sub"') == "text"
+    linked = ["## Part", "[bench](benchmarks/RESULTS.md), [paper](https://arxiv.org/abs/2306.10584)"]
+    assert readme_include.extract(linked, 'heading="Part" drop_heading') == (
+        "bench (`benchmarks/RESULTS.md`), [paper](https://arxiv.org/abs/2306.10584)"
+    )
+    for args in ('heading="Gone"', 'heading="Part" from="nowhere"', 'heading="Part" bogus=1'):
+        with pytest.raises(Exception, match="readme directive"):
+            readme_include.extract(lines, args)
+
+
+def _own_text(page: Path) -> str:
+    """A page's hand-written text: the README parts it includes left out."""
+    return str(readme_include.DIRECTIVE.sub("", page.read_text(encoding="utf-8")))
+
+
+def test_no_number_on_the_pages_is_made_up() -> None:
+    """Every number written on a page (not included from the README) is in the README or the code.
+
+    The pages' own text summarises the README and the docstrings; a number that is in neither
+    is invented, or went stale when the README was updated.
+    """
+    sources = [(ROOT / "README.md").read_text(encoding="utf-8")]
+    sources += [path.read_text(encoding="utf-8") for path in (ROOT / "src" / "oisac").rglob("*.py")]
+    known = set()
+    for text in sources:
+        known.update(re.findall(r"\d+(?:\.\d+)?", text))
+    unknown = {}
+    for page in sorted(DOCS.rglob("*.md")):
+        numbers = set(re.findall(r"\d+(?:\.\d+)?", _own_text(page))) - known
+        if numbers:
+            unknown[page.name] = sorted(numbers)
+    assert not unknown
