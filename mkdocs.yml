@@ -42,6 +42,13 @@ plugins:
             members_order: source
             filters: ["!^_"]
             heading_level: 2
+            merge_init_into_class: true
+            separate_signature: true
+            show_signature_annotations: true
+            signature_crossrefs: true
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            line_length: 100
 
 nav:
   - Home: index.md
