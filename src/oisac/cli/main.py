@@ -300,6 +300,30 @@ def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = N
     return 0
 
 
+def _export_bag(log: Path, out: Path | None, output: Path | None, ros2: bool, storage: str) -> int:
+    """``oisac export-bag``: the run's CSV log as a ROS 1 bag, or with ``ros2`` a ROS 2 bag."""
+    from oisac.errors import InputError
+
+    target = out or output
+    if target is None or (out is not None and output is not None):
+        raise InputError("export-bag needs the bag to write: OUT or -o/--output, not both")
+    regular_file(log, "log")
+    if ros2:
+        if os.path.lexists(target):
+            raise InputError(f"OUT {target}: exists (a ROS 2 bag is a new folder)")
+        if not target.parent.is_dir():
+            raise InputError(f"OUT {target}: the folder {target.parent} does not exist")
+    else:
+        output_file(target, "OUT")
+    if storage != "sqlite3" and not ros2:
+        raise InputError("--storage is for ROS 2 bags (--ros2)")
+    from oisac.ros.bag import export_bag
+
+    n = export_bag(log, target, ros2=ros2, storage="mcap" if storage == "mcap" else "sqlite3")
+    print(f"wrote {n} messages to {target}")
+    return 0
+
+
 def _version() -> str:
     """The installed package's version (``unknown`` when run from a source tree not installed)."""
     from importlib.metadata import PackageNotFoundError, version
@@ -383,9 +407,12 @@ def _parser() -> argparse.ArgumentParser:
         "--key-file", type=Path, help="shared key: accept only authenticated frames; default $OISAC_KEY"
     )
 
-    eb = sub.add_parser("export-bag", help="a run's CSV log as a ROS 1 bag (needs ROS)")
+    eb = sub.add_parser("export-bag", help="a run's CSV log as a ROS 1 bag, or a ROS 2 bag (no ROS needed)")
     eb.add_argument("log", type=Path, help="CSV written by oisac run / experiments")
-    eb.add_argument("-o", "--output", type=Path, required=True, help="bag file to write")
+    eb.add_argument("out", type=Path, nargs="?", help="bag to write (a file; with --ros2 a new folder)")
+    eb.add_argument("-o", "--output", type=Path, help="the same as OUT")
+    eb.add_argument("--ros2", action="store_true", help="write a ROS 2 bag instead of a ROS 1 bag")
+    eb.add_argument("--storage", choices=["sqlite3", "mcap"], default="sqlite3", help="ROS 2 bag storage")
 
     rs = sub.add_parser(
         "ros-sim", help="the simulated loop over ROS topics (roslaunch oisac sim_loop.launch)"
@@ -452,17 +479,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return live.tx(args.mode, args.udp, args.windowed, key=key)
             return live.rx(args.source, args.mode, args.camera_info, args.frames, key=key)
         if args.command == "export-bag":
-            regular_file(args.log, "log")
-            output_file(args.output, "-o/--output")
-            try:
-                from oisac.ros.bag import export_bag
-            except ImportError:
-                raise OisacError(
-                    "export-bag needs ROS 1 (apt install python3-rosbag python3-geometry-msgs)"
-                ) from None
-            n = export_bag(args.log, args.output)
-            print(f"wrote {n} messages to {args.output}")
-            return 0
+            return _export_bag(args.log, args.out, args.output, args.ros2, args.storage)
         if args.command == "ros-sim":
             return ros_sim(args.scenario, args.follower)
         if args.command == "run":
