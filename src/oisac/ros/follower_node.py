@@ -27,7 +27,9 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``) and
 ``~key_max_lead`` (0.5 s), see :mod:`oisac.ros.keys`; ``~odom_topic`` (nav_msgs/Odometry,
 default ``odom``: the base's measured velocity for the cross-checks and the EKF; without it the
-last command stands in) and ``~leader_rate`` (the leader's publication rate, 20 Hz).
+last command stands in), ``~leader_rate`` (the leader's publication rate, 20 Hz) and
+``~actuation_delay`` (0.17 s: from a command to the base moving; with the period, the safety
+filter's reaction time).
 """
 
 from __future__ import annotations
@@ -110,6 +112,9 @@ class FollowerNode:
             "hold_time": float(rospy.get_param("~hold_time", 0.5)),
             "link_latency": float(rospy.get_param("~link_latency", 0.085)),
             "leader_rate": float(rospy.get_param("~leader_rate", 20.0)),
+            # half a period + the Kobuki's 0.10 s wheel-speed response + one 50 Hz cycle, as
+            # oisac.sim.robot.RobotModel takes them (the safety filter's reaction time)
+            "actuation_delay": float(rospy.get_param("~actuation_delay", 0.17)),
         }
         if kind != "paper":
             common["estimator"] = str(rospy.get_param("~estimator", "planar"))
