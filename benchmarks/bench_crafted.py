@@ -10,9 +10,10 @@ video of ``--frames`` images (the receiver keeps its state: rotation and look-al
 the table gives the median and the worst image, the frame the leader was first decoded in,
 and the worst image with a cold receiver (a new one for each image).
 
-Each image is timed ``--repeats`` times on copies of the receiver (garbage collection off
-during the call) and the least time is kept, so that other processes on a shared machine do
-not count. OpenCV runs on one thread.
+Times are the CPU time of the decoding thread (OpenCV runs on one thread, so all the work is
+in it), not wall time: other processes on a shared machine do not count. Each image is timed
+``--repeats`` times on copies of the receiver (garbage collection off during the call) and
+the least time is kept.
 
 Run:  python benchmarks/bench_crafted.py [--normal 300] [--frames 30] [--repeats 5] [--markdown FILE]
 """
@@ -52,9 +53,9 @@ def _timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult
         gc.collect()  # the copies' garbage must not be collected inside the timed call
         gc.disable()
         try:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             r = trial.receive(img)
-            dt = time.perf_counter() - t0
+            dt = time.thread_time() - t0
         finally:
             gc.enable()
         if dt < best:
@@ -122,7 +123,7 @@ def main() -> int:
     lines = [
         f"Machine: {machine()} (set to 1 for this run)",
         f"Normal frames: {args.normal}; crafted videos: {args.frames} images; each image the least of "
-        f"{args.repeats} timings; ms.",
+        f"{args.repeats} timings; CPU ms of the decoding thread.",
         "",
         "| receiver | frame | with the leader | median | worst | worst / normal median (goal <= 3) "
         "| cold worst / normal median | leader decoded from image |",
