@@ -7,8 +7,9 @@ the whole image only when that fails.
 Every screen whose packet decodes (authenticates, with a key) is a :class:`Sighting`. With a
 key, every screen of an image is verified against the verifier's state from before the image,
 so a second authenticated screen in view (a relay re-showing the leader's frames) is reported,
-not taken for a replay; a cold search decodes every screen found up to the per-image budget,
-and while tracking the whole image is audited every ``audit_every`` frames. The primary result
+not taken for a replay; a cold search decodes every screen of the stage (contour pass) in which
+one authenticates, up to the per-image budget, and while tracking the whole image (every stage)
+is audited every ``audit_every`` frames. The primary result
 is the sighting with the newest counter. All tuning values and work caps are in
 :class:`~oisac.link.params.DetectorParams`; ``RxResult.counters`` says how much work an image
 took.
@@ -255,11 +256,16 @@ class Receiver:
         in place, only the window around them is turned grey. Without a key, no new stage
         (contour pass) starts once a screen was decoded, whether or not its packet was good:
         the other quadruples of the stage are still tried, at little cost. With a key, the
-        stages go on (the caller stops at a tracked authenticated screen unless auditing).
+        stage in which a screen authenticated is searched to its end (the caller stops at a
+        tracked authenticated screen unless auditing), and a new stage starts after that only
+        in an audit, which searches every stage.
         """
 
         def more() -> bool:
-            if self.verifier is not None or not state.tried:
+            if self.verifier is not None:
+                # with a key, a new stage once a screen authenticated only in an audit
+                return not state.decoded or state.audit
+            if not state.tried:
                 return True
             # a tracked look-alike that keeps failing must not hold the search forever
             stuck = state.found[0][0].tracked and self._track_fails >= self.params.retrack_after
