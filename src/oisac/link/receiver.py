@@ -374,15 +374,21 @@ class Receiver:
             quads = [near] if near is not None else []
         else:
             quads = find_screen(gray, cands, self.layout, self._last, p, state.counters, rotation)
-            quads = self._fresh_first(quads)
-        quads = rotate(quads, p.max_stripe_checks, rotation)
-        # the stages can find one screen again: checking it twice tells nothing new
-        quads = [q for q in quads if not self._was_tried(q, state.tried)]
         if not quads:
             return
-        coarse = np.array([[c.centre for c in q] for q in quads])
-        state.counters["quads"] = state.counters.get("quads", 0) + len(quads)
-        hom = self._homographies(coarse)
+        coarse = np.array([[c.centre for c in q] for q in quads])  # (M, 4, 2)
+        sizes = np.array([[c.size for c in q] for q in quads]).mean(axis=1)
+        failed = self._failed.failed_at(coarse.mean(axis=1), sizes)
+        # screens that failed recently go after the others (least recently first), the overflow
+        # rotates, and the stages can find one screen again: checking it twice tells nothing new
+        pick = np.array(rotate(np.argsort(failed, kind="stable").tolist(), p.max_stripe_checks, rotation))
+        if state.tried:
+            gap = np.abs(coarse[pick][:, None] - np.array(state.tried)[None]).max(axis=(2, 3))
+            pick = pick[(gap >= p.duplicate_tolerance * sizes[pick][:, None]).all(axis=1)]
+        if pick.size == 0:
+            return
+        state.counters["quads"] = state.counters.get("quads", 0) + int(pick.size)
+        hom = self._homographies(coarse[pick])
         ok = np.flatnonzero(stripe_scores(gray, hom, self.layout, p, self._warp()) >= p.min_stripe_score)
         if ok.size > 1 and self.mode is Mode.DEFAULT and not self.layout.stripes_long:
             # without long-edge stripes, the sides of two neighbouring screens also make a
@@ -391,27 +397,17 @@ class Receiver:
             alike, data = data_scores(
                 gray, hom[ok], self._rank_samples, self.layout.copies, p, self._warp(), len(_RANK_SUBS)
             )
-            # screens that failed recently still go after the others (least recently first)
-            sizes = np.array([np.mean([c.size for c in quads[n]]) for n in ok.tolist()])
-            failed = self._failed.failed_at(coarse[ok].mean(axis=1), sizes)
-            ok = ok[np.lexsort((-data, ~alike, failed))]
-        for n in ok[: p.max_quads].tolist():
+            ok = ok[np.lexsort((-data, ~alike, failed[pick[ok]]))]
+        for n in pick[ok[: p.max_quads]].tolist():
             quad = quads[n]
             points, rings = coarse[n], None
-            size = float(np.mean([c.size for c in quad]))
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
                 state.counters["refines"] = state.counters.get("refines", 0) + 1
                 rings = self._refine(gray, outer, p.first_fit_range)
                 if rings is not None:
                     points = diagonal_centres(rings)
-            yield _Found(points, self._homography(points), rings, size, tracked=tracking)
-
-    def _was_tried(self, quad: tuple[MarkerCandidate, ...], tried: list[np.ndarray]) -> bool:
-        """Whether a screen decoded earlier in this image is at this quadruple."""
-        coarse = np.array([c.centre for c in quad])
-        size = float(np.mean([c.size for c in quad]))
-        return any(np.abs(coarse - t).max() < self.params.duplicate_tolerance * size for t in tried)
+            yield _Found(points, self._homography(points), rings, float(sizes[n]), tracked=tracking)
 
     def _homographies(self, points: np.ndarray) -> np.ndarray:
         """(M, 3, 3) homographies of (M, 4, 2) marker centres (see :meth:`_homography`)."""
@@ -419,14 +415,6 @@ class Receiver:
         if self.intrinsics is not None:
             ideal = self.intrinsics.undistort_points(points.reshape(-1, 2)).reshape(points.shape)
         return homographies(self.layout.marker_centres_px, ideal)
-
-    def _fresh_first(self, quads: list[tuple[MarkerCandidate, ...]]) -> list[tuple[MarkerCandidate, ...]]:
-        """The quadruples in rank order, those near a recent failure after the others."""
-        if len(quads) < 2:
-            return quads
-        centres = np.array([[c.centre for c in q] for q in quads]).mean(axis=1)
-        sizes = np.array([np.mean([c.size for c in q]) for q in quads])
-        return [quads[n] for n in self._failed.order(centres, sizes)]
 
     def _cell_means(self, gray: np.ndarray, homography: np.ndarray, screen_pts: np.ndarray) -> np.ndarray:
         """Grey values at screen points, through the homography (and the lens), as float64."""
