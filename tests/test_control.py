@@ -11,8 +11,8 @@ from oisac.control.gate import PlausibilityGate
 from oisac.control.law import Gains, VelocityLimits, control_law, formation_error
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.visibility import VisibilityLimits, check_visibility
-from oisac.errors import InputError
 from oisac.core.kinematics import F_matrix, relative_pose, unicycle_step, world_leader
+from oisac.errors import InputError
 
 # Paper experiment 1: leader on a circle, s0 and s_bar as printed.
 UL_CIRCLE = (0.125, 0.1)
@@ -299,11 +299,13 @@ def test_gate_accepts_small_changes_and_rejects_jumps() -> None:
     np.testing.assert_array_equal(gate.step([0.1, 0.0]), [0.1, 0.0])
     np.testing.assert_array_equal(gate.step([0.3, 0.09]), [0.3, 0.09])  # dv 0.2, dw 0.09
     np.testing.assert_array_equal(gate.step([0.6, 0.09]), [0.3, 0.09])  # dv 0.3 > 0.25
-    np.testing.assert_array_equal(gate.step([0.3, -0.02]), [0.3, 0.09])  # dw 0.11 > 0.1
+    np.testing.assert_array_equal(gate.step([0.3, -0.13]), [0.3, 0.09])  # dw 0.22 > 2 x 0.1
     np.testing.assert_array_equal(gate.step(None), [0.3, 0.09])
-    # compared with the last accepted value, not the rejected one
+    # compared with the last accepted value, not the rejected one, with the bound of the four
+    # periods since it: 4 x 0.25 m/s
+    np.testing.assert_array_equal(gate.step([1.31, 0.15]), [0.3, 0.09])  # dv 1.01 > 1.0
     np.testing.assert_array_equal(gate.step([0.5, 0.15]), [0.5, 0.15])
-    assert (gate.accepted, gate.rejected, gate.missing) == (3, 2, 1)
+    assert (gate.accepted, gate.rejected, gate.missing) == (3, 3, 1)
     out = gate.step(None)
     out[0] = 9.0
     np.testing.assert_array_equal(gate.value, [0.5, 0.15])

@@ -8,10 +8,10 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from oisac.core.kinematics import wrap_angle
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
 from oisac.estimation.leader import LeaderEkf, LeaderEkfSettings
-from oisac.core.kinematics import wrap_angle
 
 DT = 0.1  # 10 Hz measurements and commands, s
 NOISE = np.array([0.01, 0.01, 0.02])  # matched to LeaderEkfSettings' r_xy, r_xy, r_gamma

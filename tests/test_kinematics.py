@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from oisac.errors import InputError
 from oisac.core.kinematics import (
     F_matrix,
     G_matrix,
@@ -17,6 +16,7 @@ from oisac.core.kinematics import (
     world_leader,
     wrap_angle,
 )
+from oisac.errors import InputError
 
 
 def exact_arc(pose0: np.ndarray, v: float, omega: float, t: float) -> np.ndarray:

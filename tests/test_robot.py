@@ -16,8 +16,9 @@ from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose
 from oisac.sim.camera_model import CameraFrame, CameraModel
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, TiltedCamera
-from oisac.sim.runner import SUBSTEP, simulate
+from oisac.sim.runner import simulate
 from oisac.sim.scenario import Segment, builtin_scenarios
+from oisac.sim.world import SUBSTEP
 
 DT = 1.0 / 150.0
 

@@ -42,13 +42,13 @@ from oisac.control.law import control_law
 from oisac.control.safety import SafetyFilter, SafetyParams
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.sources import Selected, SourceMonitor
+from oisac.core.kinematics import wrap_angle
 from oisac.estimation.leader import LeaderEkf
 from oisac.estimation.track import OwnPath, compose
 from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
-from oisac.core.kinematics import wrap_angle
 
 __all__ = ["Follower", "FollowerConfig"]
 

@@ -9,8 +9,8 @@ import numpy as np
 import numpy.typing as npt
 
 from oisac.control.law import VelocityLimits
-from oisac.errors import InputError
 from oisac.core.kinematics import check_positive, check_vector
+from oisac.errors import InputError
 
 __all__ = ["PaperGate", "PlausibilityGate"]
 
@@ -26,11 +26,13 @@ class PlausibilityGate:
     decoded), leaves the output at the last accepted value, as the paper prescribes. The first
     measurement has nothing to be compared with; it is accepted when ``|v| <= v_max`` and
     ``|omega| <= omega_max``. Later measurements are checked against the rate bound only, as in
-    the paper, with one change: after ``k`` periods with no measurement at all the bound is
-    ``(k + 1) * n * a * dt``, since the leader may have changed that much meanwhile; the
-    paper's fixed bound would otherwise lock the gate on a stale value after a gap in the
-    packets. Rejected measurements do not widen it. And a component that moves towards zero
-    (the leader slowing down) is always accepted: the safe direction is never gated out.
+    the paper, with one change: ``k`` periods after the last accepted measurement (missing or
+    rejected ones in between) the bound is ``(k + 1) * n * a * dt``, since the leader may have
+    changed that much meanwhile. The paper's fixed bound locks the gate on a stale value after a
+    gap in the packets, or after it accepted a low value that the leader then left behind (in a
+    column, a follower that slowed for a moment and then drove on at 0.3 m/s was taken for one
+    at 0.02 m/s for good). And a component that moves towards zero (the leader slowing down) is
+    always accepted: the safe direction is never gated out.
     Until a measurement is accepted the output is ``(0, 0)``.
 
     Args:
@@ -61,7 +63,7 @@ class PlausibilityGate:
         self._limits = limits if limits is not None else VelocityLimits()
         self._last = np.zeros(2, dtype=np.float64)
         self._has_value = False
-        self._gap = 0  # periods without any measurement since the last accepted one
+        self._gap = 0  # periods since the last accepted measurement
         self._accepted = 0
         self._rejected = 0
         self._missing = 0
@@ -138,6 +140,7 @@ class PlausibilityGate:
             self._gap = 0
         else:
             self._rejected += 1
+            self._gap += 1  # the leader may have changed by another period's worth meanwhile
         return self._last.copy()
 
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from oisac.errors import InputError
 from oisac.core.kinematics import check_positive, check_vector
+from oisac.errors import InputError
 
 __all__ = ["VelocitySmoother"]
 

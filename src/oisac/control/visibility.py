@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy.typing as npt
 
-from oisac.errors import InputError
 from oisac.core.kinematics import check_positive, check_vector
+from oisac.errors import InputError
 
 __all__ = ["VisibilityLimits", "VisibilityReport", "check_visibility"]
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 import numpy.typing as npt
 
+from oisac.core.kinematics import check_vector, wrap_angle
 from oisac.errors import InputError
 from oisac.estimation.ekf import EkfModel, ExtendedKalmanFilter
-from oisac.core.kinematics import check_vector, wrap_angle
 
 __all__ = ["LeaderEkf", "LeaderEkfSettings"]
 

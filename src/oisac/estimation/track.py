@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from oisac.errors import InputError
 from oisac.core.kinematics import unicycle_advance, wrap_angle
+from oisac.errors import InputError
 
 __all__ = ["LeaderTrack", "OwnPath", "TrackParams"]
 

@@ -25,13 +25,13 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
 
 from oisac.control.law import formation_error
+from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
 from oisac.errors import OisacError
 from oisac.link.layout import ScreenLayout
 from oisac.ros.convert import array_to_image, image_to_array, intrinsics_to_camera_info
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
-from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
 from oisac.sim.scenario import builtin_scenarios, load_scenario
 
 __all__ = ["SimPairNode", "main"]

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from oisac.control.law import VelocityLimits
+from oisac.core.kinematics import relative_pose
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet
@@ -27,7 +28,6 @@ from oisac.sensing.geometry import Mount, RelativePose
 from oisac.sim.adversary import Adversary
 from oisac.sim.camera_model import CameraEffects
 from oisac.sim.display import Message
-from oisac.core.kinematics import relative_pose
 from oisac.sim.robot import TiltedCamera, Trial
 from oisac.sim.scenario import Fault, Scenario
 

@@ -25,25 +25,20 @@ from typing import Any
 import numpy as np
 
 from oisac.control.follower import Follower, FollowerConfig
-from oisac.control.law import VelocityLimits, control_law, formation_error
+from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
+from oisac.core.kinematics import relative_pose
+from oisac.errors import InputError
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.link.auth import LinkKey
 from oisac.link.packet import Mode
 from oisac.link.receiver import RxResult
-from oisac.sensing.camera import CameraIntrinsics
-from oisac.sensing.geometry import Mount
 from oisac.sim.adversary import Adversary
-from oisac.sim.display import DisplayPipeline, DisplaySettings
-from oisac.sim.eye import Eye
-from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
-from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
+from oisac.sim.robot import RobotModel, Trial
 from oisac.sim.scenario import Scenario
+from oisac.sim.world import CONTROL_DT, Hop, World
 
-__all__ = ["RunLog", "simulate", "steady_errors", "summary"]
-
-SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the ideal base's lag)
-CONTROL_DT = 0.1  # s, the paper's control period
+__all__ = ["RunLog", "simulate", "simulate_column", "steady_errors", "summary"]
 
 
 @dataclass
@@ -77,16 +72,9 @@ class RunLog:
         return np.array([r[name] for r in self.rows], dtype=np.float64)
 
 
-def _profile_target(scenario: Scenario, t: float) -> tuple[float, float, np.ndarray]:
+def _s_bar(scenario: Scenario, t: float) -> np.ndarray:
     _, seg = scenario.segment_at(t)
-    return seg.v, seg.omega, np.array(seg.s_bar, dtype=np.float64)
-
-
-def _control_after(t: float, next_control: float) -> float:
-    """The first control instant at or after ``t`` (control steps every CONTROL_DT from next_control)."""
-    if t <= next_control + 1e-9:
-        return next_control
-    return next_control + CONTROL_DT * math.ceil((t - next_control - 1e-9) / CONTROL_DT)
+    return np.array(seg.s_bar, dtype=np.float64)
 
 
 def _row(
@@ -142,13 +130,6 @@ _ROW_ORDER = (
 )
 
 
-def _start_moving(base: KobukiBase, u: np.ndarray) -> None:
-    """A base already driving steadily at command ``u`` (its dead-time queue full of ``u``)."""
-    base.wheel = u.astype(np.float64).copy()
-    base.body = base.wheel * base.ratio
-    base._queue.extend(base.wheel.copy() for _ in range(base._delay))
-
-
 def simulate(
     scenario: Scenario,
     follower: str = "oisac",
@@ -197,17 +178,107 @@ def simulate(
         InputError: Unknown follower.
     """
     robot = robot or RobotModel.turtlebot2()
-    trial = robot.draw(scenario.seed if seed is None else seed)
+    log = log or RunLog(scenario, follower)
+    return _run(
+        scenario, follower, 1, seed, all_frames, frame_hook, [log], robot, ekf_settings, adversary, key
+    )[0]
+
+
+def simulate_column(
+    scenario: Scenario,
+    followers: int,
+    follower: str = "oisac",
+    *,
+    seed: int | None = None,
+    all_frames: bool = False,
+    robot: RobotModel | None = None,
+    ekf_settings: LeaderEkfSettings | None = None,
+    key: LinkKey | None = None,
+) -> list[RunLog]:
+    """Run a column: the leader and ``followers`` robots, each following the one ahead.
+
+    Every follower holds the scenario's set-point to the robot ahead and starts at its ``s0``
+    behind it; each one's screen shows its own velocity command (the predecessor-only design).
+    The first follower is the one :func:`simulate` runs (the same seed draws the same trial);
+    the others draw their own robots from ``SeedSequence([seed, index])``.
+
+    Returns:
+        One log per follower, first behind the leader first; in each, ``leader_*``, ``v_l`` and
+        the relative pose are those of the robot ahead of it.
+
+    Raises:
+        InputError: Unknown follower, or ``followers`` not in 1..16.
+    """
+    if isinstance(followers, bool) or not isinstance(followers, int) or not 1 <= followers <= 16:
+        raise InputError(f"followers must be an integer in [1, 16], got {followers!r}")
+    logs = [RunLog(scenario, follower) for _ in range(followers)]
+    return _run(scenario, follower, followers, seed, all_frames, None, logs, robot, ekf_settings, None, key)
+
+
+def _hop_seed(seed: int, index: int) -> int:
+    """The trial seed of the column's follower ``index`` (1: the run's own seed)."""
+    if index == 1:
+        return seed
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def _run(
+    scenario: Scenario,
+    follower: str,
+    followers: int,
+    seed: int | None,
+    all_frames: bool,
+    frame_hook: Callable[[float, np.ndarray, RxResult], None] | None,
+    logs: list[RunLog],
+    robot: RobotModel | None,
+    ekf_settings: LeaderEkfSettings | None,
+    adversary: Adversary | None,
+    key: LinkKey | None,
+) -> list[RunLog]:
+    robot = robot or RobotModel.turtlebot2()
+    base_seed = scenario.seed if seed is None else seed
+    trial = robot.draw(base_seed)
     applied = trial.apply(scenario)
     if scenario.start == "formation":  # already in formation: no hand placement of the start
         applied = applied.with_(s0=scenario.s0)
     scenario = applied
+    trials = [trial, *(robot.draw(_hop_seed(base_seed, i)) for i in range(2, followers + 1))]
+    for log, hop_trial in zip(logs, trials, strict=True):
+        log.scenario, log.robot, log.trial = scenario, robot, hop_trial
+    config, ekf_settings = _config(scenario, follower, robot, ekf_settings, key)
+    for log in logs:
+        log.ekf_settings = ekf_settings if follower == "ekf" else None
+    world = World(scenario, config, robot, trials, logs[0].frames, adversary, key)
+    for log, hop in zip(logs[1:], world.hops[1:], strict=True):
+        hop.eye.frames = log.frames
+
+    def on_row(i: int, t: float, hop: Hop, leader_cmd: tuple[float, float]) -> None:
+        if i == 0:
+            ahead, u_ahead, cmd = world.leader_pose, world.u_leader, leader_cmd
+        else:
+            front = world.hops[i - 1]
+            ahead, u_ahead, cmd = front.pose, front.u_base, (float(front.u_cmd[0]), float(front.u_cmd[1]))
+        row = _row(t, ahead, hop.pose, _s_bar(scenario, t), hop.brain)
+        row.update(v_l=u_ahead[0], omega_l=u_ahead[1], v_l_cmd=cmd[0], omega_l_cmd=cmd[1])
+        row["fault"] = float(i == 0 and any(f.active(t) for f in scenario.faults))
+        logs[i].rows.append({name: row[name] for name in _ROW_ORDER})
+
+    world.run(all_frames, on_row, frame_hook)
+    for log, hop in zip(logs, world.hops, strict=True):
+        log.display_delays = list(hop.ahead.delays)
+    return logs
+
+
+def _config(
+    scenario: Scenario,
+    follower: str,
+    robot: RobotModel,
+    ekf_settings: LeaderEkfSettings | None,
+    key: LinkKey | None,
+) -> tuple[FollowerConfig, LeaderEkfSettings]:
+    """The follower's settings for a run (the scenario's options, the robot's delays)."""
     fs = scenario.follower
-    rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 7]))
-    log = log or RunLog(scenario, follower)
-    log.scenario, log.robot, log.trial = scenario, robot, trial
     limits = VelocityLimits()
-    accel = np.array([limits.dv_max, limits.domega_max])
     ekf_settings = ekf_settings or LeaderEkfSettings()
     common: dict[str, Any] = {
         "period": CONTROL_DT,
@@ -233,108 +304,7 @@ def simulate(
             ekf=ekf_settings,
             **common,
         )
-    mode = Mode.parse(config.link_mode)
-    eye = Eye(scenario, mode, rng, trial, log.frames, adversary, key)
-    pipeline = DisplayPipeline(DisplaySettings(scenario.f_pub, scenario.t_tx, scenario.queue_size))
-    brain = Follower(
-        config,
-        CameraIntrinsics.default(),  # the follower knows the nominal calibration only
-        eye.renderer.layout,
-        Mount(),
-    )
-    log.ekf_settings = ekf_settings if follower == "ekf" else None
-    base_limits = (robot.accel_max_v, robot.accel_max_w)
-    base = KobukiBase(robot.follower_tau, robot.dead_time, base_limits, trial.follower_ratio, SUBSTEP)
-    leader_base = KobukiBase(robot.leader_tau, robot.dead_time, base_limits, trial.leader_ratio, SUBSTEP)
-    odometry = Odometry(robot, trial.gyro_bias, trial.rng(2), SUBSTEP)
-    latency = FrameLatency(robot.latency_mean, robot.latency_std, robot.latency_min, trial.rng(1))
-
-    follower_pose = np.zeros(3)
-    leader_pose = world_leader(follower_pose, scenario.s0)
-    u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
-    u_leader = np.zeros(2)  # actual leader velocity
-    u_base = np.zeros(2)  # actual follower velocity
-    u_cmd = np.zeros(2)  # commanded follower velocity
-    pipe_t0 = 0.0  # the display pipeline's clock runs ahead by this much (its history before t = 0)
-    if scenario.start == "formation":
-        # already driving: the leader at its first segment's velocity, the follower at the
-        # velocity that holds s0 (the control law with no formation error)
-        first = scenario.segments[0]
-        u_lcmd = np.array([first.v, first.omega])
-        s0 = np.array(scenario.s0, dtype=np.float64)
-        u_cmd = control_law(s0, s0, u_lcmd, config.gains, limits)
-        _start_moving(leader_base, u_lcmd)
-        _start_moving(base, u_cmd)
-        u_leader, u_base = leader_base.body.copy(), base.body.copy()
-        brain.start_moving(u_cmd)
-        # the leader's screen has been showing its velocity for a while
-        pipe_t0 = 1.0
-        for k in range(int(round(pipe_t0 * scenario.f_pub))):
-            pipeline.publish(k / scenario.f_pub, float(u_lcmd[0]), float(u_lcmd[1]), (0, 0))
-    n_steps = int(round(scenario.duration / SUBSTEP))
-    pub_every = 1.0 / scenario.f_pub
-    frame_every = 1.0 / scenario.camera.fps
-    next_pub = next_frame = next_control = 0.0
-
-    for k in range(n_steps + 1):
-        t = k * SUBSTEP
-        stopped = any(f.kind == "leader_stop" and f.active(t) for f in scenario.faults)
-        if t >= next_pub - 1e-9:
-            gap = (np.zeros(2) if stopped else np.array(_profile_target(scenario, t)[:2])) - u_lcmd
-            state = (
-                int(np.sign(gap[0])) if abs(gap[0]) > 1e-6 else 0,
-                int(np.sign(gap[1])) if abs(gap[1]) > 1e-6 else 0,
-            )
-            pipeline.publish(t + pipe_t0, float(u_lcmd[0]), float(u_lcmd[1]), state)
-            next_pub += pub_every
-        if t >= next_frame - 1e-9:
-            next_frame += frame_every
-            shown = eye.record(t, pipeline.shown(t + pipe_t0))  # what the leader's screen shows
-            # decode a frame if the control step that first sees it comes before the next one arrives
-            seen_at = _control_after(latency.arrival(t), next_control)
-            if all_frames or latency.arrival(next_frame, 1) > seen_at + 1e-9:
-                result = eye.shoot(
-                    t, shown, (leader_pose, follower_pose), float(u_base[1]), limits, frame_hook
-                )
-                if result is None:
-                    latency.skip(t)
-                else:
-                    latency.push(t, result)
-            else:
-                latency.skip(t)
-        for stamp, result in latency.pop(t):  # frames keep their exposure stamps
-            brain.observe(stamp, result, received=t)
-        if t >= next_control - 1e-9:
-            next_control += CONTROL_DT
-            v_t, w_t, s_bar = _profile_target(scenario, t)
-            u_cmd = brain.step(t, s_bar, own_velocity=odometry.velocity(CONTROL_DT))
-            row = _row(t, leader_pose, follower_pose, s_bar, brain)
-            row.update(v_l=u_leader[0], omega_l=u_leader[1], v_l_cmd=v_t, omega_l_cmd=w_t)
-            row["fault"] = float(any(f.active(t) for f in scenario.faults))
-            log.rows.append({name: row[name] for name in _ROW_ORDER})
-        # leader: its own acceleration limits toward the profile's command (or a dead stop),
-        # then its base; follower base: the command through the Kobuki model; its
-        # acceleration shakes the camera
-        v_t, w_t, _ = _profile_target(scenario, t)
-        step = accel * SUBSTEP
-        u_lcmd = u_lcmd + np.clip(np.array([v_t, w_t]) - u_lcmd, -step, step)
-        if stopped:
-            u_lcmd = np.zeros(2)
-            leader_base.stop()
-        u_leader = leader_base.step(u_lcmd)
-        u_base = base.step(u_cmd)
-        eye.shake.step(float(base.accel[0]), SUBSTEP)
-        odometry.advance(base.wheel, u_base)
-        lx, ly, lt = unicycle_advance(
-            leader_pose[0], leader_pose[1], leader_pose[2], u_leader[0], u_leader[1], SUBSTEP
-        )
-        fx, fy, ft = unicycle_advance(
-            follower_pose[0], follower_pose[1], follower_pose[2], u_base[0], u_base[1], SUBSTEP
-        )
-        leader_pose = np.array([lx, ly, lt])
-        follower_pose = np.array([fx, fy, ft])
-    log.display_delays = list(pipeline.delays)
-    return log
+    return config, ekf_settings
 
 
 def steady_errors(log: RunLog, after: float) -> dict[str, float]:

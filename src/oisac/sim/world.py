@@ -1,0 +1,298 @@
+"""A world of robots in a column: a leader and N followers, each seeing only the robot ahead.
+
+Every follower is a *hop*: the screen of the robot ahead (its display pipeline), the follower's
+camera on it (:class:`~oisac.sim.eye.Eye`), its receiver and :class:`Follower`, its Kobuki base,
+odometry and frame latency. Each follower's own screen shows the robot behind what it is doing
+(its velocity command and acceleration state: the *predecessor-only* design), through a display
+pipeline of its own, so that hop i + 1 sees hop i exactly as hop 1 sees the leader.
+
+One loop steps the world in 1/150 s substeps, in the same order for every hop: publications,
+camera frames, frame arrivals, control steps, then the physics (leader first, then each
+follower). :func:`oisac.sim.runner.simulate` is the case of one follower; the physics exists
+once, here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from oisac.control.follower import Follower, FollowerConfig
+from oisac.control.law import VelocityLimits, control_law
+from oisac.core.kinematics import unicycle_advance, world_leader
+from oisac.link.auth import LinkKey
+from oisac.link.packet import Mode
+from oisac.link.receiver import RxResult
+from oisac.sensing.camera import CameraIntrinsics
+from oisac.sensing.geometry import Mount
+from oisac.sim.adversary import Adversary
+from oisac.sim.display import DisplayPipeline, DisplaySettings
+from oisac.sim.eye import Eye
+from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
+from oisac.sim.scenario import Scenario
+
+__all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World"]
+
+SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the ideal base's lag)
+CONTROL_DT = 0.1  # s, the paper's control period
+PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
+
+RowHook = Callable[[int, float, "Hop", tuple[float, float]], None]
+
+
+def start_moving(base: KobukiBase, u: np.ndarray) -> None:
+    """A base already driving steadily at command ``u`` (its dead-time queue full of ``u``)."""
+    base.wheel = u.astype(np.float64).copy()
+    base.body = base.wheel * base.ratio
+    base._queue.extend(base.wheel.copy() for _ in range(base._delay))
+
+
+def control_after(t: float, next_control: float) -> float:
+    """The first control instant at or after ``t`` (control steps every CONTROL_DT from next_control)."""
+    if t <= next_control + 1e-9:
+        return next_control
+    return next_control + CONTROL_DT * math.ceil((t - next_control - 1e-9) / CONTROL_DT)
+
+
+def _state(gap: np.ndarray) -> tuple[int, int]:
+    """The acceleration state a screen shows: the sign of the velocity still to go, per component."""
+    return (
+        int(np.sign(gap[0])) if abs(gap[0]) > 1e-6 else 0,
+        int(np.sign(gap[1])) if abs(gap[1]) > 1e-6 else 0,
+    )
+
+
+@dataclass
+class Hop:
+    """One follower and the screen of the robot ahead of it.
+
+    Attributes:
+        index: 1 for the first follower (behind the leader), 2 for the next, ...
+        trial: What this robot's seed drew (calibration, base ratio, odometry errors).
+        eye: Its camera, looking at the screen ahead.
+        ahead: The display pipeline of the screen ahead (the leader's, or hop index-1's).
+        brain: Its follower.
+        base: Its Kobuki base.
+        odometry: Its odometry.
+        latency: Its camera-to-follower latency.
+        frames: Its per-camera-frame log.
+        pose: World pose ``[x, y, theta]``.
+        u_base: Actual velocity.
+        u_cmd: Commanded velocity.
+    """
+
+    index: int
+    trial: Trial
+    eye: Eye
+    ahead: DisplayPipeline
+    brain: Follower
+    base: KobukiBase
+    odometry: Odometry
+    latency: FrameLatency
+    frames: list[dict[str, float]] = field(default_factory=list)
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    u_base: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+
+class World:
+    """A leader driving ``scenario``'s profile and ``len(trials)`` followers behind it in a column.
+
+    Args:
+        scenario: The leader's profile, the set-point of every hop (``s_bar`` to the robot
+            ahead), the start pose of every hop (``s0``), display, camera and faults. Faults and
+            the adversary act on the first hop.
+        config: Every follower's decision settings.
+        robot: The physical robots.
+        trials: One per follower, first behind the leader first (the first is the run's trial:
+            the leader's base ratio comes from it).
+        frames: The first hop's per-frame log (the caller's RunLog keeps it on interruption).
+        adversary: An attack on the first hop, or None.
+        key: A link key every screen and receiver shares, or None.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: FollowerConfig,
+        robot: RobotModel,
+        trials: list[Trial],
+        frames: list[dict[str, float]] | None = None,
+        adversary: Adversary | None = None,
+        key: LinkKey | None = None,
+    ) -> None:
+        self.scenario, self.config, self.robot = scenario, config, robot
+        self.limits = VelocityLimits()
+        self._accel = np.array([self.limits.dv_max, self.limits.domega_max])
+        mode = Mode.parse(config.link_mode)
+        display = DisplaySettings(scenario.f_pub, scenario.t_tx, scenario.queue_size)
+        base_limits = (robot.accel_max_v, robot.accel_max_w)
+        self.hops: list[Hop] = []
+        pose = np.zeros(3)
+        for i, trial in enumerate(trials):
+            rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 7]))
+            eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, key)
+            if i == 0 and frames is not None:
+                eye.frames = frames
+            brain = Follower(config, CameraIntrinsics.default(), eye.renderer.layout, Mount())
+            base = KobukiBase(robot.follower_tau, robot.dead_time, base_limits, trial.follower_ratio, SUBSTEP)
+            hop = Hop(
+                i + 1,
+                trial,
+                eye,
+                DisplayPipeline(display),
+                brain,
+                base,
+                Odometry(robot, trial.gyro_bias, trial.rng(2), SUBSTEP),
+                FrameLatency(robot.latency_mean, robot.latency_std, robot.latency_min, trial.rng(1)),
+                frames=eye.frames,
+            )
+            hop.pose = pose.copy()  # the first follower at the origin, each next one behind
+            self.hops.append(hop)
+            pose = self._behind(pose, np.array(scenario.s0, dtype=np.float64))
+        first = trials[0]
+        self.leader_base = KobukiBase(
+            robot.leader_tau, robot.dead_time, base_limits, first.leader_ratio, SUBSTEP
+        )
+        self.leader_pose = world_leader(self.hops[0].pose, scenario.s0)
+        self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
+        self.u_leader = np.zeros(2)  # actual leader velocity
+        self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
+        if scenario.start == "formation":
+            self._start_in_formation()
+
+    @staticmethod
+    def _behind(ahead: np.ndarray, s0: np.ndarray) -> np.ndarray:
+        """The world pose of a robot that sees the robot at ``ahead`` at relative pose ``s0``."""
+        theta = float(ahead[2] - s0[2])
+        c, s = math.cos(theta), math.sin(theta)
+        return np.array([ahead[0] - (c * s0[0] - s * s0[1]), ahead[1] - (s * s0[0] + c * s0[1]), theta])
+
+    def _start_in_formation(self) -> None:
+        """Every robot already driving at the start.
+
+        The leader drives at its first segment's velocity, each follower at the velocity that
+        holds ``s0`` (the control law with no formation error), and every screen has been showing
+        its robot's velocity for ``PIPE_T0`` seconds.
+        """
+        sc, cfg = self.scenario, self.config
+        first = sc.segments[0]
+        self.u_lcmd = np.array([first.v, first.omega])
+        s0 = np.array(sc.s0, dtype=np.float64)
+        ahead_u = self.u_lcmd
+        start_moving(self.leader_base, self.u_lcmd)
+        self.u_leader = self.leader_base.body.copy()
+        self.pipe_t0 = PIPE_T0
+        shown = [self.u_lcmd]
+        for hop in self.hops:
+            hop.u_cmd = control_law(s0, s0, ahead_u, cfg.gains, self.limits)
+            start_moving(hop.base, hop.u_cmd)
+            hop.u_base = hop.base.body.copy()
+            hop.brain.start_moving(hop.u_cmd)
+            shown.append(hop.u_cmd)
+            ahead_u = hop.u_cmd
+        for hop, u in zip(self.hops, shown, strict=False):  # the screen ahead has been showing u
+            for k in range(int(round(self.pipe_t0 * sc.f_pub))):
+                hop.ahead.publish(k / sc.f_pub, float(u[0]), float(u[1]), (0, 0))
+
+    def _profile(self, t: float) -> tuple[float, float, np.ndarray]:
+        _, seg = self.scenario.segment_at(t)
+        return seg.v, seg.omega, np.array(seg.s_bar, dtype=np.float64)
+
+    def _ahead_pose(self, i: int) -> np.ndarray:
+        return self.leader_pose if i == 0 else self.hops[i - 1].pose
+
+    def run(
+        self,
+        all_frames: bool,
+        on_row: RowHook,
+        frame_hook: Callable[[float, np.ndarray, RxResult], None] | None = None,
+    ) -> None:
+        """Step the world to the scenario's end; ``on_row(i, t, hop, leader_cmd)`` after each control step."""
+        sc = self.scenario
+        n_steps = int(round(sc.duration / SUBSTEP))
+        pub_every, frame_every = 1.0 / sc.f_pub, 1.0 / sc.camera.fps
+        next_pub = next_frame = next_control = 0.0
+        for k in range(n_steps + 1):
+            t = k * SUBSTEP
+            stopped = any(f.kind == "leader_stop" and f.active(t) for f in sc.faults)
+            if t >= next_pub - 1e-9:
+                self._publish(t, stopped)
+                next_pub += pub_every
+            if t >= next_frame - 1e-9:
+                next_frame += frame_every
+                for i, hop in enumerate(self.hops):
+                    self._frame(i, hop, t, next_frame, next_control, all_frames, frame_hook)
+            for hop in self.hops:
+                for stamp, result in hop.latency.pop(t):  # frames keep their exposure stamps
+                    hop.brain.observe(stamp, result, received=t)
+            if t >= next_control - 1e-9:
+                next_control += CONTROL_DT
+                v_t, w_t, s_bar = self._profile(t)
+                for i, hop in enumerate(self.hops):
+                    hop.u_cmd = hop.brain.step(t, s_bar, own_velocity=hop.odometry.velocity(CONTROL_DT))
+                    on_row(i, t, hop, (v_t, w_t))
+            self._physics(t, stopped)
+
+    def _publish(self, t: float, stopped: bool) -> None:
+        """The leader publishes its command; each follower its own, to the robot behind."""
+        target = np.zeros(2) if stopped else np.array(self._profile(t)[:2])
+        state = _state(target - self.u_lcmd)
+        self.hops[0].ahead.publish(t + self.pipe_t0, float(self.u_lcmd[0]), float(self.u_lcmd[1]), state)
+        for hop, behind in zip(self.hops[:-1], self.hops[1:], strict=True):
+            u = hop.brain.command
+            state = _state(hop.brain.target - u)
+            behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state)
+
+    def _frame(
+        self,
+        i: int,
+        hop: Hop,
+        t: float,
+        next_frame: float,
+        next_control: float,
+        all_frames: bool,
+        frame_hook: Callable[[float, np.ndarray, RxResult], None] | None,
+    ) -> None:
+        shown = hop.eye.record(t, hop.ahead.shown(t + self.pipe_t0))  # what the screen ahead shows
+        # decode a frame if the control step that first sees it comes before the next one arrives
+        seen_at = control_after(hop.latency.arrival(t), next_control)
+        if all_frames or hop.latency.arrival(next_frame, 1) > seen_at + 1e-9:
+            poses = (self._ahead_pose(i), hop.pose)
+            hook = frame_hook if i == 0 else None
+            result = hop.eye.shoot(t, shown, poses, float(hop.u_base[1]), self.limits, hook)
+            if result is None:
+                hop.latency.skip(t)
+            else:
+                hop.latency.push(t, result)
+        else:
+            hop.latency.skip(t)
+
+    def _physics(self, t: float, stopped: bool) -> None:
+        """One substep of physics.
+
+        The leader: its own acceleration limits toward the profile's command (or a dead stop),
+        then its base; each follower: its command through its Kobuki base; its acceleration
+        shakes its camera.
+        """
+        v_t, w_t, _ = self._profile(t)
+        step = self._accel * SUBSTEP
+        self.u_lcmd = self.u_lcmd + np.clip(np.array([v_t, w_t]) - self.u_lcmd, -step, step)
+        if stopped:
+            self.u_lcmd = np.zeros(2)
+            self.leader_base.stop()
+        self.u_leader = self.leader_base.step(self.u_lcmd)
+        for hop in self.hops:
+            hop.u_base = hop.base.step(hop.u_cmd)
+            hop.eye.shake.step(float(hop.base.accel[0]), SUBSTEP)
+            hop.odometry.advance(hop.base.wheel, hop.u_base)
+        lp = self.leader_pose
+        self.leader_pose = np.array(
+            unicycle_advance(lp[0], lp[1], lp[2], self.u_leader[0], self.u_leader[1], SUBSTEP)
+        )
+        for hop in self.hops:
+            p, u = hop.pose, hop.u_base
+            hop.pose = np.array(unicycle_advance(p[0], p[1], p[2], u[0], u[1], SUBSTEP))
