@@ -8,6 +8,8 @@ found and decoded, and at what cost.
 * :func:`tiled_screens`: the left column of a screen (marker A, the short edge's bar, marker C)
   tiled over the whole image, so that neighbouring columns share markers and any two columns
   make a screen: hundreds of candidate screens.
+* :func:`shared_marker_wall`: whole screens (random data) tiled at the markers' own pitch, so
+  that each marker is a corner of up to four screens.
 * :func:`nested_squares`: nests of concentric squares (marker-like rings inside rings), larger
   than the leader's markers, enough of them to fill a list of the largest candidates.
 * :func:`posters`: large screen look-alikes, four markers with the layout's bars and quiet zone
@@ -25,7 +27,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.modulation import CellModem
 from oisac.link.transmitter import FrameRenderer
 
-__all__ = ["nested_squares", "posters", "tiled_screens"]
+__all__ = ["nested_squares", "posters", "shared_marker_wall", "tiled_screens"]
 
 _WHITE = 230  # grey level of a look-alike's white (a print or another display)
 _BLACK = 25  # and of its black
@@ -176,4 +178,48 @@ def posters(
         screen[y0:y1, x0:x1] = cv2.resize(matrix, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
         corners = np.array([[x, y], [x + width_px, y], [x + width_px, y + height], [x, y + height]])
         _paste(canvas, screen, corners)
+    return _bgr(canvas)
+
+
+def shared_marker_wall(
+    rng: np.random.Generator,
+    layout: ScreenLayout | None = None,
+    shape: tuple[int, int] = (480, 640),
+    pitch_px: float = 60.0,
+) -> np.ndarray:
+    """Whole screens tiled so that neighbours share markers: B of one is A of the next.
+
+    Each screen has random data (both copies alike). Screens are drawn at the layout's
+    marker pitch (A to B across, A to C down), so every marker of the wall is a corner of up
+    to four screens and any two columns of markers make a candidate screen.
+
+    Args:
+        rng: Source of the random data cells.
+        layout: Screen layout imitated.
+        shape: ``(height, width)`` of the image, pixels.
+        pitch_px: Distance A to B in the image, pixels.
+
+    Returns:
+        (H, W, 3) uint8 BGR image.
+    """
+    lay = layout or ScreenLayout()
+    static = _static(lay)
+    modem = CellModem(lay.cells_x, lay.cells_y)
+    x0, y0, x1, y1 = (int(round(c)) for c in lay.data_rect_px)
+    a, b, c = lay.marker_centres_px[0], lay.marker_centres_px[1], lay.marker_centres_px[2]
+    scale = pitch_px / float(b[0] - a[0])
+    step_y = float(c[1] - a[1]) * scale
+    width, height = lay.width_px * scale, lay.height_px * scale
+    canvas = np.full(shape, _GREY, dtype=np.uint8)
+    y = -float(a[1]) * scale
+    while y < shape[0]:
+        x = -float(a[0]) * scale
+        while x < shape[1]:
+            screen = static.copy()
+            matrix = np.tile(modem.pattern(rng.integers(0, 2, modem.n_bits)), (lay.copies, 1))
+            screen[y0:y1, x0:x1] = cv2.resize(matrix, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+            corners = np.array([[x, y], [x + width, y], [x + width, y + height], [x, y + height]])
+            _paste(canvas, screen, corners)
+            x += pitch_px
+        y += step_y
     return _bgr(canvas)

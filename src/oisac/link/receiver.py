@@ -328,6 +328,9 @@ class Receiver:
                 max(p.min_block_near, (width // p.block_fraction_near) | 1),
                 max(p.min_block_far, (width // p.block_fraction_far) | 1),
             ]
+            if self._cluttered:  # degraded mode: one pass per image, in turn
+                blocks = [blocks[self._frame % 2]]
+            self._cluttered = False
         else:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
