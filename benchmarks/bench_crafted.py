@@ -5,7 +5,8 @@ cluttered backgrounds (photographs and look-alike distractors) with randomised e
 search each (the receiver's expensive path), as ``bench_fuzz.py``'s kind-0 frames.
 
 Crafted frames (:mod:`oisac.link.crafted`), each with the real leader in view at 1.6 m and
-alone: the tiled wall of screens sharing markers, 39 nests of squares, four posters. Each is a
+alone: tiled columns of markers (any two make a screen), a wall of whole screens sharing their
+markers, 39 nests of squares, four posters. Each is a
 video of ``--frames`` images (the receiver keeps its state: rotation and look-alike memory);
 the table gives the median and the worst image, the frame the leader was first decoded in,
 and the worst image with a cold receiver (a new one for each image).
@@ -116,7 +117,8 @@ def main() -> int:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     scenes: dict[str, Callable[[], np.ndarray]] = {
-        "tiled screens sharing markers": crafted.tiled_screens,
+        "tiled columns of markers": crafted.tiled_screens,
+        "wall of screens sharing markers": lambda: crafted.shared_marker_wall(np.random.default_rng(5)),
         "39 nests of squares": crafted.nested_squares,
         "4 posters with random data": lambda: crafted.posters(np.random.default_rng(2)),
     }
