@@ -97,6 +97,9 @@ class DetectorParams:
     """Two screens are one when no corner differs by more than this many marker sizes."""
     max_stripe_checks: int = 256
     """Distinct screens per pass whose stripes are checked (cheap, but look-alikes are many)."""
+    max_data_checks: int = 48
+    """Screens per pass whose data area is scored (of those that passed the stripe check, in
+    the order above: untried first, the overflow rotating)."""
     max_quads: int = 12
     """Screens per pass that passed the stripe check and are ranked by their data area."""
     min_stripe_score: float = 0.9
@@ -159,6 +162,7 @@ class DetectorParams:
             "max_short_edges",
             "max_screen_pairs",
             "max_stripe_checks",
+            "max_data_checks",
             "max_quads",
             "retrack_after",
             "max_screens",

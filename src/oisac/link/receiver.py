@@ -393,6 +393,7 @@ class Receiver:
         state.counters["quads"] = state.counters.get("quads", 0) + int(pick.size)
         hom = self._homographies(coarse[pick])
         ok = np.flatnonzero(stripe_scores(gray, hom, self.layout, p, self._warp()) >= p.min_stripe_score)
+        ok = ok[: p.max_data_checks]
         if ok.size > 1 and self.mode is Mode.DEFAULT and not self.layout.stripes_long:
             # without long-edge stripes, the sides of two neighbouring screens also make a
             # quadruple, whose inside is the gap between them: real data is black and white,
