@@ -114,6 +114,7 @@ class Eye:
     ) -> None:
         self.scenario, self.mode, self.frames = scenario, mode, frames
         self.adversary = adversary
+        self.faults = scenario.faults  # the camera's faults (a column's other hops: their own)
         self.renderer = FrameRenderer(mode=mode, key=key)
         calib = trial.calibration
         self.mount = calib.mount(Mount())
@@ -233,7 +234,7 @@ class Eye:
             view = camera_view(s_true, yaw, self.mount)
             shot = self.camera.capture(screen, view, effects, background=background, screen_id=msg_id)
             image = shot.image
-        active = [f for f in sc.faults if f.active(t)]
+        active = [f for f in self.faults if f.active(t)]
         if any(f.kind == "dropout" for f in active) or any(
             f.kind == "frame_drop" and self.fault_rng.random() < f.level for f in active
         ):

@@ -35,7 +35,7 @@ from oisac.link.packet import Mode
 from oisac.link.receiver import RxResult
 from oisac.sim.adversary import Adversary
 from oisac.sim.robot import RobotModel, Trial
-from oisac.sim.scenario import Scenario
+from oisac.sim.scenario import Fault, Scenario
 from oisac.sim.world import CONTROL_DT, Hop, World
 
 __all__ = ["RunLog", "simulate", "simulate_column", "steady_errors", "summary"]
@@ -194,6 +194,7 @@ def simulate_column(
     robot: RobotModel | None = None,
     ekf_settings: LeaderEkfSettings | None = None,
     key: LinkKey | None = None,
+    faults_at: dict[int, tuple[Fault, ...]] | None = None,
 ) -> list[RunLog]:
     """Run a column: the leader and ``followers`` robots, each following the one ahead.
 
@@ -201,6 +202,9 @@ def simulate_column(
     behind it; each one's screen shows its own velocity command (the predecessor-only design).
     The first follower is the one :func:`simulate` runs (the same seed draws the same trial);
     the others draw their own robots from ``SeedSequence([seed, index])``.
+
+    ``faults_at`` gives camera faults per follower (1 = first behind the leader; by default
+    the scenario's faults are the first follower's).
 
     Returns:
         One log per follower, first behind the leader first; in each, ``leader_*``, ``v_l`` and
@@ -212,7 +216,9 @@ def simulate_column(
     if isinstance(followers, bool) or not isinstance(followers, int) or not 1 <= followers <= 16:
         raise InputError(f"followers must be an integer in [1, 16], got {followers!r}")
     logs = [RunLog(scenario, follower) for _ in range(followers)]
-    return _run(scenario, follower, followers, seed, all_frames, None, logs, robot, ekf_settings, None, key)
+    return _run(
+        scenario, follower, followers, seed, all_frames, None, logs, robot, ekf_settings, None, key, faults_at
+    )
 
 
 def _hop_seed(seed: int, index: int) -> int:
@@ -234,6 +240,7 @@ def _run(
     ekf_settings: LeaderEkfSettings | None,
     adversary: Adversary | None,
     key: LinkKey | None,
+    faults_at: dict[int, tuple[Fault, ...]] | None = None,
 ) -> list[RunLog]:
     robot = robot or RobotModel.turtlebot2()
     base_seed = scenario.seed if seed is None else seed
@@ -248,7 +255,7 @@ def _run(
     config, ekf_settings = _config(scenario, follower, robot, ekf_settings, key)
     for log in logs:
         log.ekf_settings = ekf_settings if follower == "ekf" else None
-    world = World(scenario, config, robot, trials, logs[0].frames, adversary, key)
+    world = World(scenario, config, robot, trials, logs[0].frames, adversary, key, faults_at)
     for log, hop in zip(logs[1:], world.hops[1:], strict=True):
         hop.eye.frames = log.frames
 
@@ -260,7 +267,7 @@ def _run(
             ahead, u_ahead, cmd = front.pose, front.u_base, (float(front.u_cmd[0]), float(front.u_cmd[1]))
         row = _row(t, ahead, hop.pose, _s_bar(scenario, t), hop.brain)
         row.update(v_l=u_ahead[0], omega_l=u_ahead[1], v_l_cmd=cmd[0], omega_l_cmd=cmd[1])
-        row["fault"] = float(i == 0 and any(f.active(t) for f in scenario.faults))
+        row["fault"] = float(any(f.active(t) for f in world.hops[i].eye.faults))
         logs[i].rows.append({name: row[name] for name in _ROW_ORDER})
 
     world.run(all_frames, on_row, frame_hook)

@@ -32,7 +32,7 @@ from oisac.sim.adversary import Adversary
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.eye import Eye
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
-from oisac.sim.scenario import Scenario
+from oisac.sim.scenario import Fault, Scenario
 
 __all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World"]
 
@@ -112,6 +112,9 @@ class World:
         frames: The first hop's per-frame log (the caller's RunLog keeps it on interruption).
         adversary: An attack on the first hop, or None.
         key: A link key every screen and receiver shares, or None.
+        faults_at: Camera faults per hop index (1 = first follower); hops not named get the
+            scenario's faults if they are the first, none otherwise (``leader_stop`` is the
+            leader's, whoever is named).
     """
 
     def __init__(
@@ -123,6 +126,7 @@ class World:
         frames: list[dict[str, float]] | None = None,
         adversary: Adversary | None = None,
         key: LinkKey | None = None,
+        faults_at: dict[int, tuple[Fault, ...]] | None = None,
     ) -> None:
         self.scenario, self.config, self.robot = scenario, config, robot
         self.limits = VelocityLimits()
@@ -137,6 +141,10 @@ class World:
             eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, key)
             if i == 0 and frames is not None:
                 eye.frames = frames
+            if faults_at is not None and i + 1 in faults_at:
+                eye.faults = faults_at[i + 1]
+            elif i > 0:
+                eye.faults = ()
             brain = Follower(config, CameraIntrinsics.default(), eye.renderer.layout, Mount())
             base = KobukiBase(robot.follower_tau, robot.dead_time, base_limits, trial.follower_ratio, SUBSTEP)
             hop = Hop(

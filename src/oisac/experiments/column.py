@@ -1,0 +1,128 @@
+"""A column of robots: string stability of the predecessor-only design (issue 11).
+
+Each follower sees only the robot ahead and shows the robot behind its own velocity command
+(:func:`oisac.sim.runner.simulate_column`). Per follower, from ground truth: its peak and RMS
+formation error to the robot ahead, its braking distance, its closest approach; for the column,
+the string-stability ratio (peak error of follower i+1 over that of follower i; above 1, errors
+grow down the column).
+
+Run ``python -m oisac.experiments.column`` for the table (markdown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from oisac.experiments.formation import braking_distance, braking_scenario
+from oisac.sim.runner import RunLog, simulate_column
+from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
+
+__all__ = ["COLUMNS", "ColumnCase", "column_summary", "run_case"]
+
+SETTLE_S = 2.0  # s, the start-up transient left out of the peak errors
+
+
+@dataclass(frozen=True)
+class ColumnCase:
+    """One column experiment.
+
+    Attributes:
+        name: Short name.
+        scenario: The leader's profile (and every hop's set-point and start).
+        followers: Robots behind the leader.
+        blind: ``(hop index, start, duration)``: that follower's camera delivers nothing for a
+            while, or None.
+        braking: The scenario ends in a leader braking to a stop (braking distances reported).
+    """
+
+    name: str
+    scenario: Scenario
+    followers: int
+    blind: tuple[int, float, float] | None = None
+    braking: bool = False
+
+
+def _straight() -> Scenario:
+    return builtin_scenarios()["straight"].with_(duration=20.0)
+
+
+def _u_shape() -> Scenario:
+    return builtin_scenarios()["u_shape"]
+
+
+COLUMNS: tuple[ColumnCase, ...] = (
+    ColumnCase("braking from 0.3 m/s, 5 robots", braking_scenario(0.3), 4, braking=True),
+    ColumnCase("straight, 4 robots", _straight(), 3),
+    ColumnCase("U-shape, 3 robots", _u_shape(), 2),
+    ColumnCase("straight, middle follower blind 1 s, 5 robots", _straight(), 4, blind=(2, 8.0, 1.0)),
+)
+
+
+def run_case(case: ColumnCase, seed: int = 1001) -> list[RunLog]:
+    """Run one column experiment (the oisac follower on every robot)."""
+    faults: dict[int, tuple[Fault, ...]] | None = None
+    if case.blind is not None:
+        hop, start, duration = case.blind
+        faults = {hop: (Fault("dropout", start, duration),)}
+    return simulate_column(case.scenario, case.followers, seed=seed, faults_at=faults)
+
+
+def column_summary(case: ColumnCase, logs: list[RunLog]) -> dict[str, Any]:
+    """Per-follower errors and the string-stability ratios of one column run (ground truth)."""
+    rows = []
+    for i, log in enumerate(logs):
+        after = log.column("t") >= SETTLE_S
+        ex, ey = np.abs(log.column("eps_x"))[after], np.abs(log.column("eps_y"))[after]
+        err = np.hypot(ex, ey)
+        rows.append(
+            {
+                "index": i + 1,
+                "eps_x_max_abs": float(ex.max()),
+                "eps_y_max_abs": float(ey.max()),
+                "peak_m": float(err.max()),
+                "rms_m": float(np.sqrt(np.mean(err**2))),
+                "braking_m": braking_distance(log) if case.braking else math.nan,
+                "min_gap_m": float(log.column("distance").min()),
+            }
+        )
+    ratios = [b["peak_m"] / a["peak_m"] if a["peak_m"] > 0 else math.inf for a, b in itertools.pairwise(rows)]
+    return {
+        "case": case.name,
+        "followers": rows,
+        "string_ratios": ratios,
+        "string_ratio_max": max(ratios) if ratios else math.nan,
+        "min_gap_m": min(r["min_gap_m"] for r in rows),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run every column case and print the tables."""
+    parser = argparse.ArgumentParser(prog="python -m oisac.experiments.column", description=__doc__)
+    parser.add_argument("--seed", type=int, default=1001, help="trial seed (default 1001)")
+    args = parser.parse_args(argv)
+    for case in COLUMNS:
+        out = column_summary(case, run_case(case, args.seed))
+        worst, closest = out["string_ratio_max"], out["min_gap_m"]
+        print(f"\n{case.name}: string ratio max {worst:.2f}, closest {closest:.3f} m\n")
+        print("| follower | peak error (m) | RMS (m) | braking (m) | closest (m) | ratio to the one ahead |")
+        print("|---|---|---|---|---|---|")
+        for k, r in enumerate(out["followers"]):
+            ratio = "-" if k == 0 else f"{out['string_ratios'][k - 1]:.2f}"
+            print(
+                f"| {r['index']} | {r['peak_m']:.3f} | {r['rms_m']:.3f} | {r['braking_m']:.3f} "
+                f"| {r['min_gap_m']:.3f} | {ratio} |",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

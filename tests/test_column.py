@@ -1,0 +1,64 @@
+"""A column of robots (issue 11): one world loop for N followers, each seeing only the one ahead."""
+
+import numpy as np
+import pytest
+
+from oisac.errors import InputError
+from oisac.experiments.column import COLUMNS, column_summary, run_case
+from oisac.experiments.formation import COLLISION_RADIUS, braking_scenario
+from oisac.sim.runner import simulate, simulate_column
+from oisac.sim.scenario import Fault
+
+
+def test_a_column_of_one_is_the_two_robot_run_bit_for_bit():
+    sc = braking_scenario(0.3).with_(duration=4.0)
+    (column,) = simulate_column(sc, 1, seed=1001)
+    pair = simulate(sc, "oisac", seed=1001)
+    assert column.rows == pair.rows
+
+    def untimed(frames):  # the receiver's wall-clock time is the only thing that may differ
+        return [{k: v for k, v in f.items() if k != "rx_ms"} for f in frames]
+
+    assert untimed(column.frames) == untimed(pair.frames)
+
+
+def test_the_first_follower_of_a_longer_column_is_the_same_robot_as_in_a_pair():
+    sc = braking_scenario(0.3).with_(duration=4.0)
+    logs = simulate_column(sc, 3, seed=1001)
+    pair = simulate(sc, "oisac", seed=1001)
+    assert logs[0].rows == pair.rows  # the robots behind it change nothing ahead
+    assert len({log.trial.seed for log in logs if log.trial is not None}) == 3  # each its own robot
+
+
+def test_a_braking_column_of_five_keeps_every_gap_and_every_follower_reads_the_one_ahead():
+    case = COLUMNS[0]
+    logs = run_case(case)
+    assert len(logs) == 4
+    out = column_summary(case, logs)
+    for i, (log, row) in enumerate(zip(logs, out["followers"], strict=True)):
+        assert row["min_gap_m"] > COLLISION_RADIUS
+        assert row["min_gap_m"] > 0.40 - 0.02  # the safety filter's gap, less the pose error
+        # each follower decodes the screen of the robot ahead
+        assert np.mean([f["ok"] for f in log.frames]) > 0.9
+        if i > 0:  # and what it reads is that robot's own command, not the leader's
+            assert np.nanmedian(np.abs(log.column("v_rx") - log.column("v_l_cmd"))) < 0.03
+    assert len(out["string_ratios"]) == 3
+    # predecessor only: errors grow down the column (reported; the leader relay is not built)
+    assert out["followers"][-1]["braking_m"] >= 0.0
+
+
+def test_a_camera_fault_hits_only_the_follower_it_is_given_to():
+    sc = braking_scenario(0.3).with_(duration=6.0)
+    logs = simulate_column(sc, 3, seed=7, faults_at={2: (Fault("dropout", 2.0, 1.0),)})
+    blind = [f for f in logs[1].frames if 2.0 <= f["t"] < 3.0]
+    assert not blind  # its camera delivered nothing
+    for i in (0, 2):
+        assert [f for f in logs[i].frames if 2.0 <= f["t"] < 3.0]
+    fault = logs[1].column("fault")
+    assert fault.max() == 1.0 and logs[0].column("fault").max() == 0.0
+
+
+@pytest.mark.parametrize("bad", [0, 17, 2.5, True])
+def test_a_column_needs_one_to_sixteen_followers(bad):
+    with pytest.raises(InputError, match="followers"):
+        simulate_column(braking_scenario(0.3), bad)
