@@ -66,3 +66,4 @@ nav:
       - Control: api/control.md
       - Simulation: api/sim.md
       - Experiments: api/experiments.md
+      - Logs: api/logs.md
