@@ -24,19 +24,21 @@ from geometry_msgs.msg import Pose2D, Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
 
-from oisac.control.law import formation_error
-from oisac.core.kinematics import relative_pose, unicycle_advance, world_leader
+from oisac.control.law import VelocityLimits, formation_error
+from oisac.core.kinematics import relative_pose, world_leader
 from oisac.errors import OisacError
 from oisac.link.layout import ScreenLayout
 from oisac.ros.convert import array_to_image, image_to_array, intrinsics_to_camera_info
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
+from oisac.sim.drive import SUBSTEP, Body, leader_command
+from oisac.sim.robot import KobukiBase, RobotModel
 from oisac.sim.scenario import builtin_scenarios, load_scenario
 
 __all__ = ["SimPairNode", "main"]
 
-BASE_LAG = 0.05  # s, the follower base's velocity response
+MAX_CATCH_UP = 15  # substeps one timer callback may run to catch up with the clock (0.1 s)
 
 
 def _odom(pose: np.ndarray, u: np.ndarray, frame: str, stamp: rospy.Time) -> Odometry:
@@ -65,11 +67,22 @@ class SimPairNode:
         self.layout = ScreenLayout.for_mode(sc.follower.mode)
         rng = np.random.default_rng(int(rospy.get_param("~seed", sc.seed)))
         self.camera = CameraModel(rng, intrinsics=self.intrinsics, layout=self.layout)
-        self.follower = np.zeros(3)
-        self.leader = world_leader(self.follower, sc.s0)
-        self.u_leader = np.zeros(2)
-        self.u_base = np.zeros(2)
+        # the same Turtlebot2 bases as the closed-loop simulator, drawn from the seed
+        robot = RobotModel.turtlebot2()
+        trial = robot.draw(int(rospy.get_param("~seed", sc.seed)))
+        limits = (robot.accel_max_v, robot.accel_max_w)
+        self._follower = Body(
+            KobukiBase(robot.follower_tau, robot.dead_time, limits, trial.follower_ratio, SUBSTEP),
+            np.zeros(3),
+        )
+        self._leader = Body(
+            KobukiBase(robot.leader_tau, robot.dead_time, limits, trial.leader_ratio, SUBSTEP),
+            world_leader(np.zeros(3), sc.s0),
+        )
+        self._accel = np.array([VelocityLimits().dv_max, VelocityLimits().domega_max])
+        self.u_lcmd = np.zeros(2)  # the leader's command
         self.u_cmd = np.zeros(2)
+        self._sim_t = 0.0  # simulated time the bodies have reached
         self.screen: np.ndarray | None = None
         self._screen_id = 0
         self._lock = threading.Lock()
@@ -119,26 +132,45 @@ class SimPairNode:
             self.screen = frame
             self._screen_id += 1
 
+    @property
+    def leader(self) -> np.ndarray:
+        """The leader's world pose."""
+        return self._leader.pose
+
+    @property
+    def follower(self) -> np.ndarray:
+        """The follower's world pose."""
+        return self._follower.pose
+
+    @property
+    def u_leader(self) -> np.ndarray:
+        """The leader's actual velocity."""
+        return self._leader.velocity
+
+    @property
+    def u_base(self) -> np.ndarray:
+        """The follower's actual velocity."""
+        return self._follower.velocity
+
     def _on_move(self, _event: object) -> None:
+        """Step both bodies in the simulator's substeps up to the clock (at most 0.1 s at once)."""
         with self._lock:
             t = rospy.get_time() - self._t0
-            dt = min(max(t - self._t, 0.0), 0.05)
             self._t = t
-            if dt <= 0:
-                return
-            seg = self.scenario.segment_at(t)[1]
-            step = np.array([0.5, 0.2]) * dt
-            self.u_leader = self.u_leader + np.clip(np.array([seg.v, seg.omega]) - self.u_leader, -step, step)
-            self.u_base = self.u_base + (self.u_cmd - self.u_base) * min(dt / BASE_LAG, 1.0)
-            lp, fp, ul, uf = self.leader, self.follower, self.u_leader, self.u_base
-            self.leader = np.array(unicycle_advance(lp[0], lp[1], lp[2], ul[0], ul[1], dt), dtype=np.float64)
-            self.follower = np.array(
-                unicycle_advance(fp[0], fp[1], fp[2], uf[0], uf[1], dt), dtype=np.float64
-            )
+            for _ in range(MAX_CATCH_UP):
+                if self._sim_t + SUBSTEP > t:
+                    break
+                seg = self.scenario.segment_at(self._sim_t)[1]
+                self.u_lcmd = leader_command(self.u_lcmd, np.array([seg.v, seg.omega]), self._accel, False)
+                self._leader.step(self.u_lcmd)
+                self._follower.step(self.u_cmd)
+                self._sim_t += SUBSTEP
+            else:
+                self._sim_t = max(self._sim_t, t - SUBSTEP)  # fell behind: drop the backlog
 
     def _on_publish(self, _event: object) -> None:
         with self._lock:
-            u = self.u_leader.copy()
+            u = self.u_lcmd.copy()  # the leader publishes its command, as a robot's planner does
         twist = Twist()
         twist.linear.x, twist.angular.z = float(u[0]), float(u[1])
         self.pub_leader_vel.publish(twist)

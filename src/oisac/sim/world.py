@@ -22,7 +22,7 @@ import numpy as np
 
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, control_law
-from oisac.core.kinematics import unicycle_advance, world_leader
+from oisac.core.kinematics import world_leader
 from oisac.link.auth import LinkKey
 from oisac.link.packet import Mode
 from oisac.link.receiver import RxResult
@@ -30,13 +30,13 @@ from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
 from oisac.sim.adversary import Adversary
 from oisac.sim.display import DisplayPipeline, DisplaySettings
+from oisac.sim.drive import SUBSTEP, Body, leader_command
 from oisac.sim.eye import Eye
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
 from oisac.sim.scenario import Fault, Scenario
 
 __all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World"]
 
-SUBSTEP = 1.0 / 150.0  # s, robot integration step (a third of the ideal base's lag)
 CONTROL_DT = 0.1  # s, the paper's control period
 PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
 
@@ -79,7 +79,7 @@ class Hop:
         odometry: Its odometry.
         latency: Its camera-to-follower latency.
         frames: Its per-camera-frame log.
-        pose: World pose ``[x, y, theta]``.
+        body: Its base and world pose.
         u_base: Actual velocity.
         u_cmd: Commanded velocity.
     """
@@ -92,10 +92,15 @@ class Hop:
     base: KobukiBase
     odometry: Odometry
     latency: FrameLatency
+    body: Body
     frames: list[dict[str, float]] = field(default_factory=list)
-    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
     u_base: np.ndarray = field(default_factory=lambda: np.zeros(2))
     u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def pose(self) -> np.ndarray:
+        """World pose ``[x, y, theta]``."""
+        return self.body.pose
 
 
 class World:
@@ -156,16 +161,16 @@ class World:
                 base,
                 Odometry(robot, trial.gyro_bias, trial.rng(2), SUBSTEP),
                 FrameLatency(robot.latency_mean, robot.latency_std, robot.latency_min, trial.rng(1)),
+                Body(base, pose),  # the first follower at the origin, each next one behind
                 frames=eye.frames,
             )
-            hop.pose = pose.copy()  # the first follower at the origin, each next one behind
             self.hops.append(hop)
             pose = self._behind(pose, np.array(scenario.s0, dtype=np.float64))
         first = trials[0]
         self.leader_base = KobukiBase(
             robot.leader_tau, robot.dead_time, base_limits, first.leader_ratio, SUBSTEP
         )
-        self.leader_pose = world_leader(self.hops[0].pose, scenario.s0)
+        self._leader = Body(self.leader_base, world_leader(self.hops[0].pose, scenario.s0))
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
@@ -205,6 +210,11 @@ class World:
         for hop, u in zip(self.hops, shown, strict=False):  # the screen ahead has been showing u
             for k in range(int(round(self.pipe_t0 * sc.f_pub))):
                 hop.ahead.publish(k / sc.f_pub, float(u[0]), float(u[1]), (0, 0))
+
+    @property
+    def leader_pose(self) -> np.ndarray:
+        """The leader's world pose ``[x, y, theta]``."""
+        return self._leader.pose
 
     def _profile(self, t: float) -> tuple[float, float, np.ndarray]:
         _, seg = self.scenario.segment_at(t)
@@ -287,20 +297,11 @@ class World:
         shakes its camera.
         """
         v_t, w_t, _ = self._profile(t)
-        step = self._accel * SUBSTEP
-        self.u_lcmd = self.u_lcmd + np.clip(np.array([v_t, w_t]) - self.u_lcmd, -step, step)
+        self.u_lcmd = leader_command(self.u_lcmd, np.array([v_t, w_t]), self._accel, stopped)
         if stopped:
-            self.u_lcmd = np.zeros(2)
             self.leader_base.stop()
-        self.u_leader = self.leader_base.step(self.u_lcmd)
+        self.u_leader = self._leader.step(self.u_lcmd)
         for hop in self.hops:
-            hop.u_base = hop.base.step(hop.u_cmd)
+            hop.u_base = hop.body.step(hop.u_cmd)
             hop.eye.shake.step(float(hop.base.accel[0]), SUBSTEP)
             hop.odometry.advance(hop.base.wheel, hop.u_base)
-        lp = self.leader_pose
-        self.leader_pose = np.array(
-            unicycle_advance(lp[0], lp[1], lp[2], self.u_leader[0], self.u_leader[1], SUBSTEP)
-        )
-        for hop in self.hops:
-            p, u = hop.pose, hop.u_base
-            hop.pose = np.array(unicycle_advance(p[0], p[1], p[2], u[0], u[1], SUBSTEP))
