@@ -277,6 +277,23 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
     assert "/paper_follower/diagnostics" in topics  # configured and running
 
 
+def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(ros_env, tmp_path):
+    from oisac.cli.tools import ros_environment
+
+    short = tmp_path / "short.toml"
+    short.write_text(
+        'name = "short"\nduration = 6.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 6.0\nv = 0.1\n'
+        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
+        encoding="utf-8",
+    )
+    env = dict(ros_environment(), ROS_MASTER_URI=ros_env[0]["ROS_MASTER_URI"])
+    launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "follower:=oisac"]
+    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=120)
+    text = out.stdout + out.stderr
+    assert "sim_pair: t " in text and "error x" in text  # a status line every 5 s
+    assert "the scenario ended at 6 s" in text  # and the whole launch stopped with it
+
+
 def test_launch_files_resolve_with_the_shipped_package(ros_env):
     from oisac.cli.tools import ros_environment
 

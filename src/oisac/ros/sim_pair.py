@@ -10,7 +10,10 @@ that runs on a robot closes the loop. Publishes camera ``image_raw`` (bgr8) and
 
 Parameters: ``~scenario`` (built-in name or TOML file, ``straight``), ``~leader_velocity_topic``
 (``leader/cmd_vel``), ``~follower_cmd_topic`` (``mobile_base/commands/velocity``),
-``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1).
+``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1),
+``~status_every`` (5 s: a status line with the time, the true formation error and the gap; 0:
+none) and ``~stop_at_end`` (true: the node shuts down when the scenario's duration is over; the
+launch files mark it required, so that the whole simulated loop stops with it).
 """
 
 from __future__ import annotations
@@ -111,6 +114,10 @@ class SimPairNode:
             queue_size=1,
             buff_size=2**24,
         )
+        self._stop_at_end = bool(rospy.get_param("~stop_at_end", True))
+        status_every = float(rospy.get_param("~status_every", 5.0))
+        if status_every > 0:
+            self._status_timer = rospy.Timer(rospy.Duration(status_every), self._on_status)
         self._move_timer = rospy.Timer(rospy.Duration(1 / 150), self._on_move)
         self._pub_timer = rospy.Timer(rospy.Duration(1 / sc.f_pub), self._on_publish)
         self._cam_timer = rospy.Timer(rospy.Duration(1 / sc.camera.fps), self._on_camera)
@@ -167,6 +174,21 @@ class SimPairNode:
                 self._sim_t += SUBSTEP
             else:
                 self._sim_t = max(self._sim_t, t - SUBSTEP)  # fell behind: drop the backlog
+            ended = self._stop_at_end and self._sim_t >= self.scenario.duration
+        if ended:
+            rospy.loginfo(f"sim_pair: the scenario ended at {self.scenario.duration:g} s")
+            rospy.signal_shutdown("scenario ended")
+
+    def _on_status(self, _event: object) -> None:
+        """One line: simulated time, true formation error and gap (ground truth)."""
+        with self._lock:
+            t, s = self._sim_t, relative_pose(self.leader, self.follower)
+        eps = formation_error(s, self.scenario.segment_at(t)[1].s_bar)
+        gap = float(np.hypot(s[0], s[1]))
+        rospy.loginfo(
+            f"sim_pair: t {t:5.1f}/{self.scenario.duration:g} s, error x {eps[0]:+.3f} y {eps[1]:+.3f} m, "
+            f"gap {gap:.3f} m"
+        )
 
     def _on_publish(self, _event: object) -> None:
         with self._lock:
