@@ -160,3 +160,15 @@ def test_screen_ordering_one_by_one_matches_the_batched_one(monkeypatch):
     few = assembly._short_sided(centres, matchings, shorts)
     monkeypatch.setattr(assembly, "_FEW", 0)
     assert np.array_equal(assembly._short_sided(centres, matchings, shorts), few)
+
+
+@pytest.mark.parametrize("keyed", [False, True])
+def test_a_wall_of_screens_sharing_markers_stays_within_the_caps(keyed):
+    wall = crafted.shared_marker_wall(np.random.default_rng(5))
+    rx = Receiver(key=KEY) if keyed else Receiver()
+    for _ in range(4):
+        r = rx.receive(wall)
+        _check_bounded(r, keyed)
+        assert r.packet is None
+        if "candidates" in r.counters:  # every contour pass over the wall is over the cap
+            assert r.counters.get("cluttered") == 1
