@@ -50,8 +50,12 @@ code = 1
 try:
     code = main(sys.argv[1:])
 finally:
+    # the peak of this process's own memory: VmHWM (ru_maxrss would also count the parent's
+    # high-water mark, which Linux folds in at exec, and pytest's grows over a whole run)
+    with open("/proc/self/status") as status:
+        hwm = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
     with open(os.environ["OISAC_TEST_STATS"], "w") as fh:
-        json.dump({"maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}, fh)
+        json.dump({"maxrss_kb": hwm}, fh)
 sys.exit(code)
 """
 
