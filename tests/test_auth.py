@@ -108,8 +108,8 @@ def test_only_random_keys_are_accepted_and_passphrases_go_through_scrypt(tmp_pat
     assert LinkKey.from_passphrase("correct horse", salt="fleet-7") != a  # the salt matters
     assert LinkKey.parse(a.hex(), "k") == a  # a derived key round-trips through its key file
     assert LinkKey.generate() != LinkKey.generate() and len(LinkKey.generate().secret) == 32
-    with pytest.raises(ConfigError, match="over 4096 bytes"):
-        LinkKey.from_file("/dev/zero")  # reads 4 KiB, not forever
+    with pytest.raises(ConfigError, match="not a regular file"):
+        LinkKey.from_file("/dev/zero")  # refused at once, not read forever
 
 
 def test_authenticated_frames_through_the_camera():

@@ -469,3 +469,15 @@ def test_argument_errors_are_one_line(capsys, argv):
         main(argv)
     assert exc.value.code == 2
     _one_line(capsys.readouterr().err, "error", "--help")
+
+
+def test_the_ros_nodes_key_loader_refuses_a_fifo_and_dev_zero_at_once(tmp_path):
+    """The ROS nodes load keys with LinkKey.load: the same bounded read as the CLI."""
+    from oisac.errors import ConfigError
+    from oisac.link.auth import LinkKey
+
+    fifo = tmp_path / "key.fifo"
+    os.mkfifo(fifo)
+    for path, words in ((fifo, "pipe"), (Path("/dev/zero"), "not a regular file"), (tmp_path, "folder")):
+        with pytest.raises(ConfigError, match=words if words != "folder" else "not a regular file"):
+            LinkKey.load(path)

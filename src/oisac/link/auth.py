@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from oisac.errors import ConfigError, DecodeError, InputError
+from oisac.files import read_bounded
 
 __all__ = ["DEFAULT_SALT", "KEY_ENV", "TAG_BYTES", "FreshnessVerifier", "LinkKey", "check_max_lead"]
 
@@ -129,19 +130,18 @@ class LinkKey:
 
     @classmethod
     def from_file(cls, path: str | Path) -> LinkKey:
-        """Read a key file (hex or ``base64:...``; at most 4 KiB are read).
+        """Read a key file (hex or ``base64:...``; a regular file of at most 4 KiB).
+
+        A FIFO, a device such as ``/dev/zero`` or a folder is refused at once, without blocking.
 
         Raises:
-            ConfigError: Unreadable, too long, or not a valid key.
+            ConfigError: Unreadable, not a regular file, too long, or not a valid key.
         """
+        raw = read_bounded(path, _MAX_KEY_FILE, "key file", ConfigError)
         try:
-            with open(path, "rb") as fh:
-                raw = fh.read(_MAX_KEY_FILE + 1)
             text = raw.decode("utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"cannot read key file {path}: {err.__class__.__name__}") from None
-        if len(raw) > _MAX_KEY_FILE:
-            raise ConfigError(f"key file {path} is over {_MAX_KEY_FILE} bytes: not a key file")
+        except UnicodeDecodeError:
+            raise ConfigError(f"key file {path} is not text: not a key file") from None
         return cls.parse(text, str(path))
 
     @classmethod
