@@ -31,3 +31,9 @@ def test_results_are_written_whole_with_the_umask_mode(tmp_path, writer):
     assert stat.S_IMODE(path.stat().st_mode) == 0o644  # not mkstemp's 0600
     assert json.loads(path.read_text()) == {"a": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]  # no temporary left
+
+
+def test_a_misspelt_scenario_names_the_built_in_ones(tmp_path, capsys):
+    assert main(["run", "strait", "--out", str(tmp_path)]) != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'strait'" in err and "straight" in err and "u_shape" in err

@@ -432,7 +432,13 @@ def _parser() -> argparse.ArgumentParser:
     kg.add_argument(
         "--salt", default=DEFAULT_SALT, help="scrypt salt for --passphrase (use your fleet's own)"
     )
-    r = sub.add_parser("run", help="run one scenario and write its log")
+    r = sub.add_parser(
+        "run",
+        help="run one scenario and write its log",
+        description="Run one scenario in closed loop; write its CSV log, its MCAP log (Foxglove) and a "
+        "summary JSON. The summary's steady errors are taken after 20 s (after half the run if it is "
+        "shorter); the experiments' report takes them after 30 s.",
+    )
     r.add_argument(
         "scenario",
         help="a scenario TOML file, a built-in name (circle, braking, u_shape, ...) or braking_v<v> "

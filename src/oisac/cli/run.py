@@ -42,6 +42,9 @@ def resolve_scenario(name: str) -> Any:
         if not 0.0 < level <= 0.6:
             raise InputError(f"braking_v<v> needs a leader speed 0 < v <= 0.6 m/s, got {name!r}")
         return fm.braking_scenario(level)
+    if not name.endswith(".toml") and "/" not in name and not Path(name).exists():
+        names = ", ".join(sorted(known))
+        raise InputError(f"no scenario {name!r}: a built-in one ({names}, braking_v<v>) or a .toml file")
     return load_scenario(name)
 
 
