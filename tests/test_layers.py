@@ -59,3 +59,22 @@ def test_lower_layers_do_not_import_the_simulator(layer):
             if m.startswith(("oisac.sim", "oisac.experiments", "oisac.ros", "oisac.cli"))
         }
         assert not upward, (f"{layer}/{path.name}", upward)
+
+
+# the layers from the bottom up; a module may import its own layer and those below it
+LAYERS = ("core", "link", "sensing", "estimation", "control", "sim", "logs", "experiments", "ros", "cli")
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    if len(parts) < 2 or parts[0] != "oisac":
+        return None
+    return LAYERS.index(parts[1]) if parts[1] in LAYERS else None
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_no_layer_imports_one_above_it(layer):
+    level = LAYERS.index(layer)
+    for path in (SRC / layer).rglob("*.py"):
+        above = {m for m in _imports(path) if (_layer(m) or 0) > level}
+        assert not above, (f"{layer}/{path.relative_to(SRC / layer)}", above)

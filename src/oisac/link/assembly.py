@@ -15,7 +15,7 @@ import numpy as np
 from oisac.link.params import DetectorParams
 
 if TYPE_CHECKING:
-    from oisac.link.markers import MarkerCandidate
+    from oisac.link.results import MarkerCandidate
 
 __all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "nearest_quad", "rank_quads"]
 

@@ -11,7 +11,6 @@ the homography. Sub-pixel centres come from :mod:`oisac.link.refine`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -20,26 +19,11 @@ from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quad
 from oisac.link.layout import ScreenLayout
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
+from oisac.link.results import MarkerCandidate
 
 __all__ = ["MarkerCandidate", "find_candidates", "find_screen", "stripe_score"]
 
 _FEW_NESTS = 32  # up to this many nested contours, nests are walked one by one
-
-
-@dataclass(frozen=True)
-class MarkerCandidate:
-    """A nested-rectangle contour that may be one of the four markers.
-
-    Attributes:
-        centre: (2,) centroid of the innermost rectangle in image pixels (cheap, good to
-            about a pixel; :func:`oisac.link.refine.refine_rings` gives the sub-pixel one).
-        size: Square root of the outer contour's area, pixels.
-        quad: (4, 2) approximate corners of the outer rectangle in ring order, or None.
-    """
-
-    centre: np.ndarray
-    size: float
-    quad: np.ndarray | None
 
 
 def find_candidates(

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from oisac.core.camera import CameraIntrinsics
 from oisac.errors import DecodeError, InputError
 from oisac.link.assembly import nearest_quad
 from oisac.link.auth import FreshnessVerifier, LinkKey
@@ -40,7 +41,6 @@ from oisac.link.refine import diagonal_centres, sample
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
 from oisac.link.scoring import cell_samples, data_scores, homographies, stripe_scores
-from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from oisac.link.packet import Packet
 
-__all__ = ["RxResult", "RxStatus", "Sighting"]
+__all__ = ["MarkerCandidate", "RxResult", "RxStatus", "Sighting"]
 
 RxStatus = Literal["ok", "no_markers", "bad_packet"]
 
@@ -63,3 +63,19 @@ class RxResult:
     contrast: float = 0.0
     sightings: tuple[Sighting, ...] = ()
     counters: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class MarkerCandidate:
+    """A nested-rectangle contour that may be one of the four markers.
+
+    Attributes:
+        centre: (2,) centroid of the innermost rectangle in image pixels (cheap, good to
+            about a pixel; :func:`oisac.link.refine.refine_rings` gives the sub-pixel one).
+        size: Square root of the outer contour's area, pixels.
+        quad: (4, 2) approximate corners of the outer rectangle in ring order, or None.
+    """
+
+    centre: np.ndarray
+    size: float
+    quad: np.ndarray | None
