@@ -4,6 +4,7 @@ import json
 import os
 import stat
 
+import numpy as np
 import pytest
 
 from oisac.cli.main import main
@@ -37,3 +38,32 @@ def test_a_misspelt_scenario_names_the_built_in_ones(tmp_path, capsys):
     assert main(["run", "strait", "--out", str(tmp_path)]) != 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'strait'" in err and "straight" in err and "u_shape" in err
+
+
+def test_report_plots_label_time_and_keep_close_curves_apart(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from oisac.experiments import plots
+    from oisac.sim.runner import simulate
+    from oisac.sim.scenario import builtin_scenarios
+
+    figures = []
+    monkeypatch.setattr(plt, "close", lambda fig: figures.append(fig))
+    sc = builtin_scenarios()["straight"].with_(duration=3.0)
+    logs = {"oisac": simulate(sc, "oisac"), "paper": simulate(sc, "paper")}
+    plots.plot_run_pair(logs, "straight", tmp_path / "p.png", velocity=True)
+    (fig,) = figures
+    trajectory, *series = fig.axes
+    assert series[-1].get_xlabel() == "time (s)"
+    styles = {(line.get_linestyle(), line.get_linewidth()) for line in trajectory.get_lines()[:2]}
+    assert len(styles) == 2  # two followers on top of each other stay visible
+    x0, x1 = trajectory.get_xlim()
+    xs = np.concatenate([logs["oisac"].column("follower_x"), logs["oisac"].column("leader_x")])
+    assert x0 >= xs.min() - 1.0 and x1 <= xs.max() + 1.0  # fitted to where the robots went
+    figures.clear()
+    rows = [{"v_l": 0.6, "follower": "oisac", "braking_distance_m": 0.0004}]
+    plots.plot_braking(rows, tmp_path / "b.png")
+    assert any("never below" in t.get_text() for t in figures[0].axes[0].texts)  # a zero bar says why

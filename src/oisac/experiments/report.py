@@ -414,6 +414,8 @@ def _report(m: dict[str, Any], link_table: str) -> str:
         )
     lines += [
         "",
+        "![no smoother](ablation_smoother.png)",
+        "",
         "| U-shape | mean display delay (s) | info age v (s) | RMS eps_x per segment |",
         "|---|---|---|---|",
     ]
@@ -451,8 +453,6 @@ def _report(m: dict[str, Any], link_table: str) -> str:
         for r in m["faults"]
     ]
     lines += [
-        "",
-        "![no smoother](ablation_smoother.png)",
         "",
         f"## Link tables ({m['link']['frames_per_point']} frames per point)",
         "",
