@@ -1,5 +1,6 @@
 """Small things a new user meets: the version, and files written with ordinary modes."""
 
+import io
 import json
 import os
 import stat
@@ -67,3 +68,21 @@ def test_report_plots_label_time_and_keep_close_curves_apart(tmp_path, monkeypat
     rows = [{"v_l": 0.6, "follower": "oisac", "braking_distance_m": 0.0004}]
     plots.plot_braking(rows, tmp_path / "b.png")
     assert any("never below" in t.get_text() for t in figures[0].axes[0].texts)  # a zero bar says why
+
+
+def test_decode_of_a_screen_frame_says_so_instead_of_a_meaningless_pose(tmp_path, capsys):
+    import cv2
+
+    from oisac.cli.main import decode
+    from oisac.link.packet import Packet
+    from oisac.link.transmitter import FrameRenderer
+
+    screen = FrameRenderer().render(Packet(0.2, 0.0, seq=3))
+    path = tmp_path / "screen.png"
+    cv2.imwrite(str(path), screen)
+    out = io.StringIO()
+    assert decode([path], "default", None, out) == 0
+    record = json.loads(out.getvalue())
+    assert record["status"] == "ok" and record["packet"]["seq"] == 3  # it still decodes
+    assert record["pose"] is None and "screen frame" in record["note"]
+    assert "screen frame, not a camera image" in capsys.readouterr().err

@@ -151,9 +151,12 @@ def decode(
     cam = intrinsics or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
     code = 0
+    lay = receiver.layout
+    warned = False
     for path in images:
         try:
-            result = receiver.receive(read_image(path))
+            image = read_image(path)
+            result = receiver.receive(image)
         except OisacError as err:
             why = one_line(str(err))
             print(_error_record(str(path), why), file=out)
@@ -162,11 +165,19 @@ def decode(
             code = 1
             continue
         pose = None
-        if result.points is not None:
+        # a screen frame itself (`oisac frame`'s output) has no camera, so no pose to speak of
+        screen_frame = camera is None and tuple(image.shape[:2]) == (lay.height_px, lay.width_px)
+        if result.points is not None and not screen_frame:
             ideal = cam.undistort_points(result.points)
-            est = estimate_pose(ideal, cam, receiver.layout, Mount(), method="paper" if paper else "planar")
+            est = estimate_pose(ideal, cam, lay, Mount(), method="paper" if paper else "planar")
             pose = None if est is None else est.pose
-        print(json.dumps(_result_record(str(path), result, pose)), file=out)
+        record = _result_record(str(path), result, pose)
+        if screen_frame:
+            record["note"] = note = "a screen frame, not a camera image: no pose"
+            if not warned:
+                print(f"oisac: decode: {path} is {note}", file=sys.stderr)
+                warned = True
+        print(json.dumps(record), file=out)
     return code
 
 
