@@ -86,3 +86,16 @@ def test_decode_of_a_screen_frame_says_so_instead_of_a_meaningless_pose(tmp_path
     assert record["status"] == "ok" and record["packet"]["seq"] == 3  # it still decodes
     assert record["pose"] is None and "screen frame" in record["note"]
     assert "screen frame, not a camera image" in capsys.readouterr().err
+
+
+def test_demo_is_quick_writes_apart_from_the_report_and_rounds(tmp_path, capsys):
+    from oisac.cli.main import demo
+
+    assert demo(tmp_path / "demo", 5, 1, 1) == 0
+    text = capsys.readouterr().out
+    assert "[default] sent" in text and "-> ok" in text
+    import re
+
+    assert not re.search(r"\d\.\d{6,}", text.split("\n\n")[0])  # no unrounded floats in its lines
+    data = json.loads((tmp_path / "demo" / "link_bench.json").read_text())
+    assert len(data["points"]) <= 12  # a few points, not the full 66-point bench

@@ -237,7 +237,7 @@ def link_bench(
 
 
 def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None = None) -> int:
-    """The main job for now: one frame through camera model and receiver, then the link table."""
+    """A quick look: one frame through camera model and receiver per mode, then a 6-point link table."""
     out = out or sys.stdout
     from oisac.sensing.geometry import RelativePose
     from oisac.sim.camera_model import CameraEffects, CameraModel
@@ -258,14 +258,20 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None
         cv2.imwrite(str(out_dir / f"demo_{mode}_camera.png"), shot.image)
         result = Receiver(mode=mode).receive(shot.image)
         err = None if result.points is None else float(np.abs(result.points - shot.points).max())
-        got = None if result.packet is None else result.packet.as_dict()
+        got = None if result.packet is None else _rounded(result.packet.as_dict())
         print(
             f"[{mode}] sent {sent.as_dict()} at 1.2 m, 20 deg -> {result.status} {got}; "
             f"point error {err if err is None else round(err, 3)} px; "
             f"{result.timings['total'] * 1e3:.2f} ms",
             file=out,
         )
-    return link_bench(frames, out_dir, seed, workers, out=out)
+    # a quick table: three distances and two view angles (`oisac link-bench` measures them all)
+    return link_bench(frames, out_dir, seed, workers, distances=(0.5, 1.0, 2.0), angles=(0.0, 40.0), out=out)
+
+
+def _rounded(values: dict[str, Any]) -> dict[str, Any]:
+    """A packet's values as printed: floats to 4 decimals."""
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in values.items()}
 
 
 def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = None) -> int:
@@ -378,13 +384,16 @@ def _parser() -> argparse.ArgumentParser:
 
     for name, helptext, frames in (
         ("link-bench", "packet loss vs distance and view angle (paper Tables I, II)", 1000),
-        ("demo", "frame -> camera model -> decode, then a quick link table", 100),
+        ("demo", "frame -> camera model -> decode, then a quick link table (6 points)", 50),
     ):
         b = sub.add_parser(name, help=helptext)
+        default_out = Path("out") if name == "link-bench" else Path("out") / "demo"
         b.add_argument("--frames", type=int, default=frames, help=f"frames per point (default {frames})")
-        b.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
-        b.add_argument("--seed", type=int, default=1)
-        b.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+        b.add_argument("--out", type=Path, default=default_out, help=f"output folder (default {default_out})")
+        b.add_argument("--seed", type=int, default=1, help="seed of every random draw (default 1)")
+        b.add_argument(
+            "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one a core)"
+        )
         if name == "link-bench":
             b.add_argument("--distances", type=float, nargs="+", help="metres (default 0.5 ... 3.0)")
             b.add_argument("--angles", type=float, nargs="+", help="degrees (default 0 ... 60)")
