@@ -99,3 +99,19 @@ def test_demo_is_quick_writes_apart_from_the_report_and_rounds(tmp_path, capsys)
     assert not re.search(r"\d\.\d{6,}", text.split("\n\n")[0])  # no unrounded floats in its lines
     data = json.loads((tmp_path / "demo" / "link_bench.json").read_text())
     assert len(data["points"]) <= 12  # a few points, not the full 66-point bench
+
+
+def test_every_argument_of_every_command_has_help_text():
+    import argparse
+
+    from oisac.cli.main import _parser
+
+    parser = _parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [
+        f"{name} {action.dest}"
+        for name, command in sub.choices.items()
+        for action in command._actions
+        if not isinstance(action, argparse._HelpAction) and not action.help
+    ]
+    assert not missing

@@ -368,7 +368,12 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--v", type=float, required=True, help="linear velocity, m/s")
     f.add_argument("--omega", type=float, required=True, help="angular velocity, rad/s")
     f.add_argument("--seq", type=int, default=0, help="sequence number 0..4095 (default mode)")
-    f.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    f.add_argument(
+        "--mode",
+        default="default",
+        choices=[m.value for m in Mode],
+        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
+    )
     f.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
     f.add_argument(
         "--key-file",
@@ -377,8 +382,13 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     d = sub.add_parser("decode", help="decode camera images (in order, as one video)")
-    d.add_argument("images", nargs="+", type=Path)
-    d.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    d.add_argument("images", nargs="+", type=Path, help="camera images, decoded in order as one video")
+    d.add_argument(
+        "--mode",
+        default="default",
+        choices=[m.value for m in Mode],
+        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
+    )
     d.add_argument("--camera", type=Path, help="OpenCV or ROS camera_info YAML")
     d.add_argument("--key-file", type=Path, help="shared key file (see keygen); default $OISAC_KEY")
 
@@ -408,10 +418,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
     e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
-    e.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    e.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one a core)"
+    )
 
     t = sub.add_parser("tx", help="show frames full-screen for velocities on stdin or a UDP port")
-    t.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    t.add_argument(
+        "--mode",
+        default="default",
+        choices=[m.value for m in Mode],
+        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
+    )
     t.add_argument("--udp", type=int, help="read 'v omega' datagrams on 127.0.0.1:PORT instead of stdin")
     t.add_argument("--windowed", action="store_true", help="a normal window instead of full screen")
     t.add_argument(
@@ -420,7 +437,12 @@ def _parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser("rx", help="decode a live camera or a video file, JSON lines")
     x.add_argument("--camera", dest="source", required=True, help="camera index (0, 1, ...) or video file")
-    x.add_argument("--mode", default="default", choices=[m.value for m in Mode])
+    x.add_argument(
+        "--mode",
+        default="default",
+        choices=[m.value for m in Mode],
+        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
+    )
     x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
     x.add_argument("--frames", type=int, help="stop after this many frames")
     x.add_argument(
@@ -438,11 +460,11 @@ def _parser() -> argparse.ArgumentParser:
         "ros-sim", help="the simulated loop over ROS topics (roslaunch oisac sim_loop.launch)"
     )
     rs.add_argument("--scenario", default="straight", help="built-in name or TOML file")
-    rs.add_argument("--follower", choices=["oisac", "ekf"], default="oisac")
+    rs.add_argument("--follower", choices=["oisac", "ekf"], default="oisac", help="the follower node's kind")
 
     te = sub.add_parser("tune-ekf", help="tune the EKF follower off the test set; writes ekf_tuned.json")
     te.add_argument("--out", type=Path, help="file to write (default: the package's ekf_tuned.json)")
-    te.add_argument("--workers", type=int, default=2)
+    te.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
 
     kg = sub.add_parser("keygen", help="make a link key file: random, or derived from a passphrase (scrypt)")
     kg.add_argument("-o", "--output", type=Path, help="key file to write (mode 0600); stdout if not given")
@@ -464,9 +486,14 @@ def _parser() -> argparse.ArgumentParser:
         help="a scenario TOML file, a built-in name (circle, braking, u_shape, ...) or braking_v<v> "
         "(the experiments' braking trial at v m/s, starting in formation)",
     )
-    r.add_argument("--follower", choices=["oisac", "paper", "ekf"], default="oisac")
-    r.add_argument("--out", type=Path, default=Path("out"))
-    r.add_argument("--seed", type=int)
+    r.add_argument(
+        "--follower",
+        choices=["oisac", "paper", "ekf"],
+        default="oisac",
+        help="oisac (ours), paper (the paper's as written) or ekf (the benchmark)",
+    )
+    r.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out)")
+    r.add_argument("--seed", type=int, help="trial seed (default: the scenario's)")
     r.add_argument(
         "--robot",
         choices=["turtlebot2", "ideal"],
