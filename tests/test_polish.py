@@ -115,3 +115,25 @@ def test_every_argument_of_every_command_has_help_text():
         if not isinstance(action, argparse._HelpAction) and not action.help
     ]
     assert not missing
+
+
+def test_the_main_jobs_progress_names_its_stages_prints_each_once_and_gives_an_eta():
+    from oisac.cli.checks import StageProgress
+
+    now = [0.0]
+    sink = io.StringIO()
+    progress = StageProgress({"a": 1.0, "b": 3.0}, clock=lambda: now[0], file=sink)
+    for done in range(1, 5):  # stage a: 4 runs, 1 s each
+        now[0] += 1.0
+        progress("a", done, 4)
+    assert progress.eta_s == pytest.approx(12.0)  # a is a quarter of the job and took 4 s
+    now[0] += 3.0
+    progress("b", 1, 2)  # half of b: 5/8 of the job in 7 s
+    assert progress.eta_s == pytest.approx(7.0 * 3 / 5)
+    progress("b", 2, 2)
+    progress.close()
+    lines = [line.strip() for line in sink.getvalue().replace("\r", "\n").splitlines() if "100%" in line]
+    assert any(line.startswith("stage 1 of 2: a") for line in lines)
+    assert any(line.startswith("stage 2 of 2: b") for line in lines)
+    final = sink.getvalue().split("\n")
+    assert sum("stage 1 of 2: a" in part and "100%" in part.split("\r")[-1] for part in final) == 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import stat
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -26,6 +26,7 @@ __all__ = [
     "MAX_LINE_CHARS",
     "MAX_SEED",
     "LazyBar",
+    "StageProgress",
     "bounded_lines",
     "check_int",
     "load_key",
@@ -213,3 +214,68 @@ class LazyBar:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class StageProgress:
+    """The main job's progress: one bar per stage, ``stage k of n``, and an ETA for all stages.
+
+    Each stage's bar is closed as soon as it is full, so that no line is printed twice. The
+    overall ETA weighs the stages by ``weights`` (their shares of a measured run) and scales the
+    time elapsed so far.
+
+    Args:
+        weights: Stage name -> its expected share of the whole (any positive scale), in order.
+        clock: Seconds, monotonic (``time.monotonic``).
+        file: Where the bars go (stderr).
+    """
+
+    def __init__(
+        self, weights: dict[str, float], clock: Callable[[], float] | None = None, file: TextIO | None = None
+    ) -> None:
+        import time
+
+        self.weights = dict(weights)
+        self._clock = clock or time.monotonic
+        self._file = file or sys.stderr
+        self._t0 = self._clock()
+        self._done: list[str] = []  # stages finished
+        self._stage: str | None = None
+        self._bar: Any = None
+        self.eta_s: float | None = None
+
+    def _fraction(self, stage: str, done: int, total: int) -> float:
+        mean = sum(self.weights.values()) / max(len(self.weights), 1)
+        weights = {**self.weights, **({} if stage in self.weights else {stage: mean})}
+        finished = sum(weights.get(s, mean) for s in self._done)
+        current = weights[stage] * (done / total if total else 1.0)
+        return (finished + current) / sum(weights.values())
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        """Report ``done`` of ``total`` steps of ``stage``."""
+        if stage != self._stage:
+            self.close()
+            from tqdm import tqdm
+
+            names = list(self.weights) + [s for s in [stage] if s not in self.weights]
+            k = names.index(stage) + 1
+            unit = "run" if total < 500 else "frame"
+            self._bar = tqdm(
+                total=total, desc=f"stage {k} of {len(names)}: {stage}", unit=unit, file=self._file
+            )
+            self._stage = stage
+        fraction = self._fraction(stage, done, total)
+        elapsed = self._clock() - self._t0
+        self.eta_s = elapsed * (1 - fraction) / fraction if fraction > 0 else None
+        if self.eta_s is not None:
+            self._bar.set_postfix_str(f"all stages: {self.eta_s:.0f} s to go", refresh=False)
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        """Close the current stage's bar (it is kept on screen, printed once)."""
+        if self._bar is not None:
+            self._bar.close()
+            if self._stage is not None and self._stage not in self._done:
+                self._done.append(self._stage)
+        self._bar, self._stage = None, None

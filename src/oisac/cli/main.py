@@ -21,6 +21,7 @@ import numpy as np
 from oisac.cli.checks import (
     MAX_SEED,
     LazyBar,
+    StageProgress,
     check_int,
     load_key,
     output_dir,
@@ -281,32 +282,18 @@ def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = N
         0 on success, 130 if interrupted (finished stages are kept in ``metrics.json``).
     """
     out = out or sys.stdout
-    from tqdm import tqdm
-
-    from oisac.experiments.report import run_experiments
+    from oisac.experiments.report import STAGE_SECONDS, run_experiments
 
     check_int(workers, "--workers", 1, 1024)
     output_dir(out_dir)
-    bars: dict[str, Any] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            for other in bars.values():
-                other.close()
-            bar = bars[stage] = tqdm(
-                total=total, desc=stage, file=sys.stderr, unit="run" if total < 500 else "frame"
-            )
-        bar.update(done - bar.n)
-
+    progress = StageProgress(STAGE_SECONDS)
     try:
         metrics = run_experiments(out_dir, quick=quick, workers=workers, progress=progress)
     except KeyboardInterrupt:
         print(f"interrupted; finished stages are in {out_dir / 'metrics.json'}", file=sys.stderr)
         return 130
     finally:
-        for bar in bars.values():
-            bar.close()
+        progress.close()
     for goal in metrics["goals"]:
         verdict = "INFO" if goal["met"] is None else "MET " if goal["met"] else "NOT "
         print(f"{verdict} {goal['goal']}: {goal['measured']}", file=out)

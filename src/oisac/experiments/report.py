@@ -37,6 +37,11 @@ __all__ = ["braking_levels", "headline", "json_ready", "run_experiments", "write
 Progress = Callable[[str, int, int], None]  # stage, done, total
 
 
+#: The main job's stages with progress, in order, and their wall time (s) in the run measured for
+#: the README (2-core Intel Xeon, idle): the overall ETA weighs them so.
+STAGE_SECONDS = {"formation runs": 66.0, "braking": 118.0, "faults": 29.0, "link tables": 71.0}
+
+
 def write_log_csv(log: RunLog, path: Path) -> None:
     """One CSV row per control step (10 Hz), columns as in :class:`~oisac.sim.runner.RunLog`."""
     if not log.rows:
