@@ -294,6 +294,29 @@ def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(ro
     assert "the scenario ended at 6 s" in text  # and the whole launch stopped with it
 
 
+def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_path):
+    from oisac.cli.tools import ros_environment
+
+    short = tmp_path / "short.toml"
+    short.write_text(
+        'name = "short"\nduration = 6.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 6.0\nv = 0.1\n'
+        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
+        encoding="utf-8",
+    )
+    # a master of its own: /use_sim_time must not leak into the other tests' master
+    env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
+    launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "sim_time:=true", "speed:=2"]
+    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=180)
+    text = out.stdout + out.stderr
+    assert "the scenario ended at 6 s" in text, text[-3000:]
+    status = [line for line in text.splitlines() if "sim_pair: t " in line]
+    times = [float(line.split("sim_pair: t")[1].split("/")[0]) for line in status]
+    assert times and times == sorted(times)  # status lines on the simulated clock
+    # and the follower node followed on it: the leader drove 0.5 m away from a 0.15 m error
+    error_x = float(status[-1].split("error x ")[1].split()[0])
+    assert abs(error_x) < 0.12, status
+
+
 def test_launch_files_resolve_with_the_shipped_package(ros_env):
     from oisac.cli.tools import ros_environment
 

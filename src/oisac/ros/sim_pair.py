@@ -12,19 +12,24 @@ Parameters: ``~scenario`` (built-in name or TOML file, ``straight``), ``~leader_
 (``leader/cmd_vel``), ``~follower_cmd_topic`` (``mobile_base/commands/velocity``),
 ``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1),
 ``~status_every`` (5 s: a status line with the time, the true formation error and the gap; 0:
-none) and ``~stop_at_end`` (true: the node shuts down when the scenario's duration is over; the
-launch files mark it required, so that the whole simulated loop stops with it).
+none), ``~stop_at_end`` (true: the node shuts down when the scenario's duration is over; the
+launch files mark it required, so that the whole simulated loop stops with it), ``~sim_clock``
+(false; true: this node publishes ``/clock`` and steps the robots itself, ``~speed`` (1.0) times
+real time; run every node with ``/use_sim_time`` true, as ``sim_loop.launch sim_time:=true``
+does, and the loop runs in simulated time and its bags replay exactly).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import rospy
 from geometry_msgs.msg import Pose2D, Twist
 from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 
 from oisac.control.law import VelocityLimits, formation_error
@@ -118,7 +123,17 @@ class SimPairNode:
         status_every = float(rospy.get_param("~status_every", 5.0))
         if status_every > 0:
             self._status_timer = rospy.Timer(rospy.Duration(status_every), self._on_status)
-        self._move_timer = rospy.Timer(rospy.Duration(1 / 150), self._on_move)
+        self._speed = float(rospy.get_param("~speed", 1.0))
+        if not (math.isfinite(self._speed) and 0.05 <= self._speed <= 50.0):
+            raise rospy.ROSInitException(f"~speed must be in [0.05, 50], got {self._speed!r}")
+        if bool(rospy.get_param("~sim_clock", False)):
+            # simulated time: this node is the clock (/clock), stepping the bodies on its own;
+            # every node that runs with /use_sim_time follows it, at ~speed times real time
+            self._clock_pub = rospy.Publisher("/clock", Clock, queue_size=10)
+            self._clock_thread = threading.Thread(target=self._run_clock, name="sim-clock", daemon=True)
+            self._clock_thread.start()
+        else:
+            self._move_timer = rospy.Timer(rospy.Duration(1 / 150), self._on_move)
         self._pub_timer = rospy.Timer(rospy.Duration(1 / sc.f_pub), self._on_publish)
         self._cam_timer = rospy.Timer(rospy.Duration(1 / sc.camera.fps), self._on_camera)
 
@@ -159,6 +174,34 @@ class SimPairNode:
         """The follower's actual velocity."""
         return self._follower.velocity
 
+    def _substep(self) -> None:
+        """One substep of both bodies (hold the lock)."""
+        seg = self.scenario.segment_at(self._sim_t)[1]
+        self.u_lcmd = leader_command(self.u_lcmd, np.array([seg.v, seg.omega]), self._accel, False)
+        self._leader.step(self.u_lcmd)
+        self._follower.step(self.u_cmd)
+        self._sim_t += SUBSTEP
+
+    def _run_clock(self) -> None:
+        """The simulated clock: a substep, then /clock, every SUBSTEP / ~speed seconds of wall time."""
+        period = SUBSTEP / self._speed
+        next_wall = time.monotonic()
+        while not rospy.is_shutdown():
+            with self._lock:
+                self._substep()
+                t = self._t = self._sim_t
+                ended = self._stop_at_end and t >= self.scenario.duration
+            self._clock_pub.publish(Clock(clock=rospy.Time.from_sec(t)))
+            if ended:
+                self._end()
+                return
+            next_wall += period
+            time.sleep(max(0.0, next_wall - time.monotonic()))
+
+    def _end(self) -> None:
+        rospy.loginfo(f"sim_pair: the scenario ended at {self.scenario.duration:g} s")
+        rospy.signal_shutdown("scenario ended")
+
     def _on_move(self, _event: object) -> None:
         """Step both bodies in the simulator's substeps up to the clock (at most 0.1 s at once)."""
         with self._lock:
@@ -167,17 +210,12 @@ class SimPairNode:
             for _ in range(MAX_CATCH_UP):
                 if self._sim_t + SUBSTEP > t:
                     break
-                seg = self.scenario.segment_at(self._sim_t)[1]
-                self.u_lcmd = leader_command(self.u_lcmd, np.array([seg.v, seg.omega]), self._accel, False)
-                self._leader.step(self.u_lcmd)
-                self._follower.step(self.u_cmd)
-                self._sim_t += SUBSTEP
+                self._substep()
             else:
                 self._sim_t = max(self._sim_t, t - SUBSTEP)  # fell behind: drop the backlog
             ended = self._stop_at_end and self._sim_t >= self.scenario.duration
         if ended:
-            rospy.loginfo(f"sim_pair: the scenario ended at {self.scenario.duration:g} s")
-            rospy.signal_shutdown("scenario ended")
+            self._end()
 
     def _on_status(self, _event: object) -> None:
         """One line: simulated time, true formation error and gap (ground truth)."""

@@ -3,8 +3,15 @@
   <arg name="scenario" default="straight"/>
   <arg name="follower" default="oisac"/>
   <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
+  <!-- sim_time:=true: the simulated pair is the clock (/clock) and every node runs on it;
+       speed:=2 runs the loop at twice real time -->
+  <arg name="sim_time" default="false"/>
+  <arg name="speed" default="1.0"/>
+  <param name="/use_sim_time" value="$(arg sim_time)"/>
   <include file="$(find oisac)/launch/sim_pair.launch">
     <arg name="scenario" value="$(arg scenario)"/>
+    <arg name="sim_clock" value="$(arg sim_time)"/>
+    <arg name="speed" value="$(arg speed)"/>
   </include>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>

@@ -1,7 +1,11 @@
 <launch>
   <!-- The simulated robot pair: scenario-driven leader, camera images of its screen, odometry, truth. -->
   <arg name="scenario" default="straight"/>
+  <arg name="sim_clock" default="false"/>
+  <arg name="speed" default="1.0"/>
   <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
     <param name="scenario" value="$(arg scenario)"/>
+    <param name="sim_clock" value="$(arg sim_clock)"/>
+    <param name="speed" value="$(arg speed)"/>
   </node>
 </launch>
