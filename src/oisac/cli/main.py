@@ -448,6 +448,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     rs.add_argument("--scenario", default="straight", help="built-in name or TOML file")
     rs.add_argument("--follower", choices=["oisac", "ekf"], default="oisac", help="the follower node's kind")
+    rs.add_argument(
+        "--speed",
+        type=float,
+        help="run on simulated time (/clock, /use_sim_time) at this many times real time (default: wall)",
+    )
 
     te = sub.add_parser("tune-ekf", help="tune the EKF follower off the test set; writes ekf_tuned.json")
     te.add_argument("--out", type=Path, help="file to write (default: the package's ekf_tuned.json)")
@@ -521,7 +526,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "export-bag":
             return _export_bag(args.log, args.out, args.output, args.ros2, args.storage)
         if args.command == "ros-sim":
-            return ros_sim(args.scenario, args.follower)
+            return ros_sim(args.scenario, args.follower, speed=args.speed)
         if args.command == "run":
             return run(args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot)
         if args.command == "tune-ekf":

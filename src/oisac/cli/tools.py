@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
 from typing import TextIO
 
-from oisac.errors import OisacError
+from oisac.errors import InputError, OisacError
 from oisac.link.auth import LinkKey
 
 __all__ = ["keygen", "ros_environment", "ros_sim"]
@@ -24,7 +25,9 @@ def ros_environment() -> dict[str, str]:
     return env
 
 
-def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") -> int:
+def ros_sim(
+    scenario: str, follower: str, launch_file: str = "sim_loop.launch", speed: float | None = None
+) -> int:
     """Start the simulated loop over ROS (master, simulated pair, leader screen, follower).
 
     Returns:
@@ -42,6 +45,10 @@ def ros_sim(scenario: str, follower: str, launch_file: str = "sim_loop.launch") 
             "python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-std-msgs)"
         )
     args = ["roslaunch", "oisac", launch_file, f"scenario:={scenario}", f"follower:={follower}"]
+    if speed is not None:  # simulated time (/clock) at that many times real time
+        if not (math.isfinite(speed) and 0.05 <= speed <= 50.0):
+            raise InputError(f"--speed must be in [0.05, 50], got {speed!r}")
+        args += ["sim_time:=true", f"speed:={speed:g}"]
     return subprocess.call(args, env=ros_environment())
 
 
