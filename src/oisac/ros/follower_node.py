@@ -27,9 +27,10 @@ Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~followe
 pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``) and
 ``~key_max_lead`` (0.5 s), see :mod:`oisac.ros.keys`; ``~odom_topic`` (nav_msgs/Odometry,
 default ``odom``: the base's measured velocity for the cross-checks and the EKF; without it the
-last command stands in), ``~leader_rate`` (the leader's publication rate, 20 Hz) and
+last command stands in), ``~leader_rate`` (the leader's publication rate, 20 Hz),
 ``~actuation_delay`` (0.17 s: from a command to the base moving; with the period, the safety
-filter's reaction time).
+filter's reaction time) and ``~stamp_slack`` (0.05 s: how far an image's header stamp may lie
+after its arrival; later ones are refused as from the future).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from oisac.control.follower import Follower, FollowerConfig
+from oisac.control.freshness import FreshnessParams
 from oisac.errors import OisacError
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
@@ -115,6 +117,10 @@ class FollowerNode:
             # half a period + the Kobuki's 0.10 s wheel-speed response + one 50 Hz cycle, as
             # oisac.sim.robot.RobotModel takes them (the safety filter's reaction time)
             "actuation_delay": float(rospy.get_param("~actuation_delay", 0.17)),
+            # how far a frame's header stamp may lie after its arrival on this node's clock: a
+            # camera whose clock runs ahead by more has every frame refused (diagnostics:
+            # future_frames); raise it for a networked camera without a synchronised clock
+            "freshness": FreshnessParams(future_slack=float(rospy.get_param("~stamp_slack", 0.05))),
         }
         if kind != "paper":
             common["estimator"] = str(rospy.get_param("~estimator", "planar"))
