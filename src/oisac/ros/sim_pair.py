@@ -12,8 +12,9 @@ Parameters: ``~scenario`` (built-in name or TOML file, ``straight``), ``~leader_
 (``leader/cmd_vel``), ``~follower_cmd_topic`` (``mobile_base/commands/velocity``),
 ``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1),
 ``~status_every`` (5 s: a status line with the time, the true formation error and the gap; 0:
-none), ``~stop_at_end`` (true: the node shuts down when the scenario's duration is over; the
-launch files mark it required, so that the whole simulated loop stops with it), ``~sim_clock``
+none), ``~stop_at_end`` (false; true, as ``sim_pair.launch`` sets it: the node shuts down when the
+scenario's duration is over, and the launch marks it required, so that the whole loop stops
+with it), ``~sim_clock``
 (false; true: this node publishes ``/clock`` and steps the robots itself, ``~speed`` (1.0) times
 real time; run every node with ``/use_sim_time`` true, as ``sim_loop.launch sim_time:=true``
 does, and the loop runs in simulated time and its bags replay exactly).
@@ -119,7 +120,7 @@ class SimPairNode:
             queue_size=1,
             buff_size=2**24,
         )
-        self._stop_at_end = bool(rospy.get_param("~stop_at_end", True))
+        self._stop_at_end = bool(rospy.get_param("~stop_at_end", False))
         status_every = float(rospy.get_param("~status_every", 5.0))
         if status_every > 0:
             self._status_timer = rospy.Timer(rospy.Duration(status_every), self._on_status)

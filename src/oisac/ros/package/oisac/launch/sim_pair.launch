@@ -7,5 +7,6 @@
     <param name="scenario" value="$(arg scenario)"/>
     <param name="sim_clock" value="$(arg sim_clock)"/>
     <param name="speed" value="$(arg speed)"/>
+    <param name="stop_at_end" value="true"/>
   </node>
 </launch>
