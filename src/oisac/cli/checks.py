@@ -17,12 +17,11 @@ from typing import Any, TextIO
 import cv2
 import numpy as np
 
-from oisac.errors import ConfigError, InputError
+from oisac.errors import InputError
 from oisac.files import MAX_IMAGE_BYTES, check_image, image_size, read_bounded
 from oisac.link.auth import LinkKey
 
 __all__ = [
-    "MAX_KEY_FILE_BYTES",
     "MAX_LINE_CHARS",
     "MAX_SEED",
     "LazyBar",
@@ -38,8 +37,6 @@ __all__ = [
 
 #: Largest seed accepted (numpy's SeedSequence takes any non-negative integer; 63 bits suffice).
 MAX_SEED = 2**63 - 1
-#: Largest key file read, bytes (a 256-bit hex key is 65).
-MAX_KEY_FILE_BYTES = 4096
 #: Longest input line read by ``oisac tx`` (a ``v omega`` line is a few dozen characters).
 MAX_LINE_CHARS = 1024
 
@@ -128,14 +125,7 @@ def load_key(path: Path | None) -> LinkKey | None:
         ConfigError: The file cannot be read, is not a regular file, is too large, or holds no
             valid key (the message never shows the key).
     """
-    if not path:
-        return LinkKey.from_env()
-    raw = read_bounded(path, MAX_KEY_FILE_BYTES, "key file", ConfigError)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError(f"cannot read key file {path}: not UTF-8 text") from None
-    return LinkKey.parse(text, str(path))
+    return LinkKey.load(path)
 
 
 def read_image(path: Path) -> np.ndarray:
