@@ -346,6 +346,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
 
 
+def _add_mode(parser: argparse.ArgumentParser) -> None:
+    """The ``--mode`` option every link command takes."""
+    parser.add_argument(
+        "--mode",
+        default="default",
+        choices=[m.value for m in Mode],
+        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"oisac {_version()}")
@@ -355,12 +365,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--v", type=float, required=True, help="linear velocity, m/s")
     f.add_argument("--omega", type=float, required=True, help="angular velocity, rad/s")
     f.add_argument("--seq", type=int, default=0, help="sequence number 0..4095 (default mode)")
-    f.add_argument(
-        "--mode",
-        default="default",
-        choices=[m.value for m in Mode],
-        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
-    )
+    _add_mode(f)
     f.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
     f.add_argument(
         "--key-file",
@@ -370,12 +375,7 @@ def _parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("decode", help="decode camera images (in order, as one video)")
     d.add_argument("images", nargs="+", type=Path, help="camera images, decoded in order as one video")
-    d.add_argument(
-        "--mode",
-        default="default",
-        choices=[m.value for m in Mode],
-        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
-    )
+    _add_mode(d)
     d.add_argument("--camera", type=Path, help="OpenCV or ROS camera_info YAML")
     d.add_argument("--key-file", type=Path, help="shared key file (see keygen); default $OISAC_KEY")
 
@@ -410,12 +410,7 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     t = sub.add_parser("tx", help="show frames full-screen for velocities on stdin or a UDP port")
-    t.add_argument(
-        "--mode",
-        default="default",
-        choices=[m.value for m in Mode],
-        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
-    )
+    _add_mode(t)
     t.add_argument("--udp", type=int, help="read 'v omega' datagrams on 127.0.0.1:PORT instead of stdin")
     t.add_argument("--windowed", action="store_true", help="a normal window instead of full screen")
     t.add_argument(
@@ -424,12 +419,7 @@ def _parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser("rx", help="decode a live camera or a video file, JSON lines")
     x.add_argument("--camera", dest="source", required=True, help="camera index (0, 1, ...) or video file")
-    x.add_argument(
-        "--mode",
-        default="default",
-        choices=[m.value for m in Mode],
-        help="link mode: default (oisac's: sequence numbers, CRC or MAC, Reed-Solomon) or paper",
-    )
+    _add_mode(x)
     x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
     x.add_argument("--frames", type=int, help="stop after this many frames")
     x.add_argument(
