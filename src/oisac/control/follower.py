@@ -239,6 +239,11 @@ class Follower:
             self.future_frames += 1
         if newest is not None and newest[2] > t - cfg.period - 1e-9 and newest[1] is not None:
             self._take(t, newest[1])
+        # the leader's velocity as the camera sees it (its track's fit), for corroboration and
+        # for sensing alone
+        seen = (
+            self._sources.track.observed_velocity(self._sources.params.fit_span) if cfg.crosscheck else None
+        )
         if self._ekf is not None:
             self._ekf.run()
             if self._ekf.ekf is not None:
@@ -247,8 +252,8 @@ class Follower:
                 lim = cfg.limits.velocity
                 self.u_hat = self._gate.step(np.clip(self._ekf.ekf.leader_velocity, -lim, lim))
         else:
-            self.u_hat = self._corroborated(self._gate.step(self.u_rx))
-        self.target = self._target(t, s_bar)
+            self.u_hat = self._corroborated(self._gate.step(self.u_rx), seen)
+        self.target = self._target(t, s_bar, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
             command = np.zeros(2)
@@ -281,26 +286,24 @@ class Follower:
             u = _extrapolate(u, packet.accel, self._accel * lead)
         self.u_rx = u
 
-    def _corroborated(self, u: np.ndarray) -> np.ndarray:
+    def _corroborated(self, u: np.ndarray, seen: np.ndarray | None) -> np.ndarray:
         """The received velocity limited to what sensing corroborates (with the cross-checks).
 
         Its speed may exceed the leader's observed one by ``track.corroboration[0]`` at most
         (more would close the gap on a leader that is not going that fast); its yaw rate may
-        differ from the observed one by ``corroboration[1]``. No limit before sensing has a fit.
+        differ from the observed one by ``corroboration[1]``. No limit before sensing has a fit
+        (``seen`` None), nor without the cross-checks.
         """
-        if not self.config.crosscheck:
-            return u
-        prm = self._sources.params
-        seen = self._sources.track.observed_velocity(prm.fit_span)
         if seen is None:
             return u
+        prm = self._sources.params
         out = u.copy()
         out[0] = min(out[0], seen[0] + prm.corroboration[0])
         out[1] = float(np.clip(out[1], seen[1] - prm.corroboration[1], seen[1] + prm.corroboration[1]))
         return out
 
-    def _target(self, t: float, s_bar: npt.ArrayLike) -> np.ndarray:
-        """The control law's output, or a stop, then the safety filter."""
+    def _target(self, t: float, s_bar: npt.ArrayLike, seen: np.ndarray | None) -> np.ndarray:
+        """The control law's output, or a stop, then the safety filter (``seen``: the observed velocity)."""
         cfg = self.config
         stale_link = cfg.kind != "ekf" and t - self._last_packet > cfg.packet_hold_time
         coast = self._coast
@@ -317,7 +320,6 @@ class Follower:
         elif distrusted:
             # the packets contradict the leader's measured motion: sensing alone, the leader's
             # velocity as the camera sees it (standing, until a fit exists)
-            seen = self._sources.track.observed_velocity(self._sources.params.fit_span)
             lim = cfg.limits.velocity
             u_seen = np.zeros(2) if seen is None else np.clip(seen, -lim, lim)
             target = control_law(self.s_meas, s_bar, u_seen, cfg.gains, cfg.limits)

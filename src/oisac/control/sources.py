@@ -112,11 +112,16 @@ class SourceMonitor:
         self.verdict = None
 
     def _candidates(self, result: RxResult) -> list[_Candidate]:
+        """Every sighting of a frame (without any, the receiver's screen) with its pose."""
         raw: list[tuple[np.ndarray, Packet | None, int | None]] = [
             (s.points, s.packet, s.counter) for s in result.sightings
         ]
         if not raw and result.points is not None:
             raw = [(result.points, result.packet, None)]
+        return self._posed(raw)
+
+    def _posed(self, raw: list[tuple[np.ndarray, Packet | None, int | None]]) -> list[_Candidate]:
+        """The screens ``(points, packet, counter)`` whose pose can be estimated, with it."""
         out = []
         for points, packet, counter in raw:
             if packet is None and self.authenticated:
@@ -134,9 +139,9 @@ class SourceMonitor:
 
     def plain(self, stamp: float, result: RxResult) -> Selected | None:
         """The receiver's own screen, unchecked (the paper's follower): no track, no tests."""
-        if result.points is None or (result.packet is None and self.authenticated):
+        if result.points is None:
             return None
-        cands = self._candidates(RxResult(result.status, result.points, result.packet))
+        cands = self._posed([(result.points, result.packet, None)])
         if not cands:
             return None
         return Selected(stamp, cands[0].pose, cands[0].packet, None)

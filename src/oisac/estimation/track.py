@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from oisac.core.kinematics import unicycle_advance, wrap_angle
+from oisac.core.kinematics import check_positive, unicycle_advance, wrap_angle
 from oisac.errors import InputError
 
 __all__ = ["LeaderTrack", "OwnPath", "TrackParams"]
@@ -97,9 +97,7 @@ class TrackParams:
 
     def __post_init__(self) -> None:
         for name in ("window", "min_span", "sigma_range", "sigma_floor", "sigma_heading", "sigma_v"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise InputError(f"TrackParams.{name} must be a positive number, got {value!r}")
+            check_positive(f"TrackParams.{name}", getattr(self, name))
         if self.min_span > self.window:
             raise InputError("TrackParams.min_span must not exceed window")
         if not (isinstance(self.strikes, int) and self.strikes >= 1):
