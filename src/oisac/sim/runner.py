@@ -72,11 +72,6 @@ class RunLog:
         return np.array([r[name] for r in self.rows], dtype=np.float64)
 
 
-def _s_bar(scenario: Scenario, t: float) -> np.ndarray:
-    _, seg = scenario.segment_at(t)
-    return np.array(seg.s_bar, dtype=np.float64)
-
-
 def _row(
     t: float, leader: np.ndarray, follower: np.ndarray, s_bar: np.ndarray, brain: Follower
 ) -> dict[str, float]:
@@ -259,13 +254,13 @@ def _run(
     for log, hop in zip(logs[1:], world.hops[1:], strict=True):
         hop.eye.frames = log.frames
 
-    def on_row(i: int, t: float, hop: Hop, leader_cmd: tuple[float, float]) -> None:
+    def on_row(i: int, t: float, hop: Hop, leader_cmd: tuple[float, float], s_bar: np.ndarray) -> None:
         if i == 0:
             ahead, u_ahead, cmd = world.leader_pose, world.u_leader, leader_cmd
         else:
             front = world.hops[i - 1]
             ahead, u_ahead, cmd = front.pose, front.u_base, (float(front.u_cmd[0]), float(front.u_cmd[1]))
-        row = _row(t, ahead, hop.pose, _s_bar(scenario, t), hop.brain)
+        row = _row(t, ahead, hop.pose, s_bar, hop.brain)
         row.update(v_l=u_ahead[0], omega_l=u_ahead[1], v_l_cmd=cmd[0], omega_l_cmd=cmd[1])
         row["fault"] = float(any(f.active(t) for f in world.hops[i].eye.faults))
         logs[i].rows.append({name: row[name] for name in _ROW_ORDER})

@@ -40,7 +40,8 @@ __all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World"]
 CONTROL_DT = 0.1  # s, the paper's control period
 PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
 
-RowHook = Callable[[int, float, "Hop", tuple[float, float]], None]
+# after each control step: (hop index, time, hop, the leader's profile command, the set-point)
+RowHook = Callable[[int, float, "Hop", tuple[float, float], np.ndarray], None]
 
 
 def start_moving(base: KobukiBase, u: np.ndarray) -> None:
@@ -229,7 +230,7 @@ class World:
         on_row: RowHook,
         frame_hook: Callable[[float, np.ndarray, RxResult], None] | None = None,
     ) -> None:
-        """Step the world to the scenario's end; ``on_row(i, t, hop, leader_cmd)`` after each control step."""
+        """Step the world to the scenario's end, calling ``on_row`` after each hop's control step."""
         sc = self.scenario
         n_steps = int(round(sc.duration / SUBSTEP))
         pub_every, frame_every = 1.0 / sc.f_pub, 1.0 / sc.camera.fps
@@ -252,7 +253,7 @@ class World:
                 v_t, w_t, s_bar = self._profile(t)
                 for i, hop in enumerate(self.hops):
                     hop.u_cmd = hop.brain.step(t, s_bar, own_velocity=hop.odometry.velocity(CONTROL_DT))
-                    on_row(i, t, hop, (v_t, w_t))
+                    on_row(i, t, hop, (v_t, w_t), s_bar)
             self._physics(t, stopped)
 
     def _publish(self, t: float, stopped: bool) -> None:
