@@ -277,15 +277,21 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
     assert "/paper_follower/diagnostics" in topics  # configured and running
 
 
-def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(ros_env, tmp_path):
-    from oisac.cli.tools import ros_environment
-
+def _short_scenario(tmp_path):
+    """A 6 s scenario file: the leader drives at 0.1 m/s from 0.9 m ahead."""
     short = tmp_path / "short.toml"
     short.write_text(
         'name = "short"\nduration = 6.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 6.0\nv = 0.1\n'
         "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
         encoding="utf-8",
     )
+    return short
+
+
+def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(ros_env, tmp_path):
+    from oisac.cli.tools import ros_environment
+
+    short = _short_scenario(tmp_path)
     env = dict(ros_environment(), ROS_MASTER_URI=ros_env[0]["ROS_MASTER_URI"])
     launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "follower:=oisac"]
     out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=120)
@@ -297,12 +303,7 @@ def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(ro
 def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_path):
     from oisac.cli.tools import ros_environment
 
-    short = tmp_path / "short.toml"
-    short.write_text(
-        'name = "short"\nduration = 6.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 6.0\nv = 0.1\n'
-        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
-        encoding="utf-8",
-    )
+    short = _short_scenario(tmp_path)
     # a master of its own: /use_sim_time must not leak into the other tests' master
     env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
     launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "sim_time:=true", "speed:=2"]
