@@ -136,8 +136,8 @@ def goals(m: dict[str, Any]) -> list[dict[str, Any]]:
         {"goal": "display delay within 20% of paper Table III, N_q = 1..50",
          "measured": f"{worst_dd:.1%} largest difference", "met": worst_dd <= 0.2},
         {"goal": "ablation: start-stop failure without the smoother",
-         "measured": f"{ab['without_smoother']['stops_after_moving']} stops (with smoother {ab['with_smoother']['stops_after_moving']}), "
-                     f"marker rate {ab['without_smoother']['marker_rate']:.3f}",
+         "measured": f"{ab['without_smoother']['stops_after_moving']} stops without the smoother, {ab['with_smoother']['stops_after_moving']} stops with it; "
+                     f"markers found in {ab['without_smoother']['marker_rate']:.1%} of frames without it",
          "met": ab["without_smoother"]["stops_after_moving"] > ab["with_smoother"]["stops_after_moving"]},
         {"goal": "faults: the oisac follower never comes closer than the collision radius and recovers",
          "measured": f"{closest:.3f} m closest", "met": recovered},
@@ -146,7 +146,7 @@ def goals(m: dict[str, Any]) -> list[dict[str, Any]]:
          "met": q["queue_50"]["mean_display_delay_s"] > 10 * q["queue_1"]["mean_display_delay_s"]},
         {"goal": f"robot model in force: {rm['name']}",
          "measured": f"latency {rm['latency_mean'] * 1e3:.0f} +- {rm['latency_std'] * 1e3:.0f} ms, base time constant "
-                     f"{rm['follower_tau'] * 1e3:.0f} ms + {rm['dead_time'] * 1e3:.0f} ms dead time, slip {rm['slip_std']:.1%} (1 sd)",
+                     f"{rm['follower_tau'] * 1e3:.0f} ms + {rm['dead_time'] * 1e3:.0f} ms dead time, slip {rm['slip_std']:.1%} (standard deviation)",
          "met": None},
     ]  # fmt: skip
 
