@@ -46,7 +46,7 @@ from oisac.sim.camera_model import CameraEffects, CameraModel
 KEY = LinkKey(bytes(range(32)))
 
 
-def _timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult, Receiver]:
+def timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult, Receiver]:
     """Least time of ``repeats`` decodes of ``img`` by copies of ``rx``; the state after one."""
     best, result, after = math.inf, None, rx
     for _ in range(repeats):
@@ -78,7 +78,7 @@ def normal_median(frames: int, repeats: int, seed: int, keyed: bool) -> float:
         )
         img = cam.capture(tx.render(sent), pose, CameraEffects.randomised(rng)).image
         rx = Receiver(key=KEY) if keyed else Receiver()
-        times.append(_timed(rx, img, repeats)[0])
+        times.append(timed(rx, img, repeats)[0])
     return float(np.median(times))
 
 
@@ -98,9 +98,9 @@ def crafted_video(
             img, truth = shot.image, shot.points
         else:
             img, truth = background, None
-        dt, r, rx = _timed(rx, img, repeats)
+        dt, r, rx = timed(rx, img, repeats)
         times.append(dt)
-        cold.append(_timed(Receiver(key=KEY) if keyed else Receiver(), img, repeats)[0])
+        cold.append(timed(Receiver(key=KEY) if keyed else Receiver(), img, repeats)[0])
         ok = r.packet is not None and truth is not None and float(np.abs(r.points - truth).max()) < 1.0
         if ok and math.isnan(first):
             first = k

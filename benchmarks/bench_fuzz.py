@@ -7,7 +7,11 @@ start and at the end, and any wrong packet or unexpected exception; the slowest 
 failure are written to ``tests/corpus/`` as regression cases (PNG), replayed by
 ``tests/test_corpus.py``.
 
-Run:  python benchmarks/bench_fuzz.py [--frames 20000] [--seed 1] [--save-corpus] [--keyed]
+Times are the CPU time of the decoding thread (OpenCV on one thread), each frame the least of
+``--repeats`` decodes by copies of the receiver, as in ``bench_crafted.py``: on a shared machine,
+wall times mostly measure the other processes.
+
+Run:  python benchmarks/bench_fuzz.py [--frames 20000] [--seed 1] [--repeats 3] [--save-corpus] [--keyed]
 """
 
 from __future__ import annotations
@@ -16,13 +20,13 @@ import argparse
 import math
 import resource
 import sys
-import time
 import tracemalloc
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bench_crafted import timed
 from bench_link import machine
 from oisac.errors import InputError
 from oisac.link.auth import LinkKey
@@ -46,7 +50,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3, help="timings of each frame (the least is kept)")
     ap.add_argument("--save-corpus", action="store_true")
+    ap.add_argument("--times", type=Path, help="also save each frame's time and kind (.npz) to compare runs")
     ap.add_argument(
         "--trace-memory",
         action="store_true",
@@ -58,6 +64,7 @@ def main() -> int:
         help=f"a receiver with a key: it tries up to {MAX_KEYED_SCREENS} screens, accepts none",
     )
     args = ap.parse_args()
+    cv2.setNumThreads(1)
     rng = np.random.default_rng(args.seed)
     tx = FrameRenderer()
     bank = BackgroundBank(rng)
@@ -109,14 +116,12 @@ def main() -> int:
                 x, y = int(rng.integers(0, 640 - s)), int(rng.integers(0, 480 - s))
                 img[y : y + s, x : x + s] = rng.integers(0, 256, (s, s, 3), dtype=np.uint8)
         rx.reset()  # cold search every time: the expensive path
-        t0 = time.perf_counter()
         try:
-            r = rx.receive(img)
+            dt, r, rx = timed(rx, img, args.repeats)
         except Exception:
             crashes += 1
             worst.append((math.inf, img))
             continue
-        dt = time.perf_counter() - t0
         times[k], kinds[k] = dt, kind
         if r.packet is not None and (
             args.keyed or abs(r.packet.v - sent.v) > 0.6 / 1023 + 1e-9 or r.packet.seq != sent.seq
@@ -145,6 +150,8 @@ def main() -> int:
     if traced:
         print("traced Python/numpy memory (MB): " + ", ".join(f"{mb:.1f}" for mb in traced))
     print(f"wrong packets accepted: {wrong}; unexpected exceptions: {crashes}")
+    if args.times:
+        np.savez(args.times, times=times, kinds=kinds)
     if args.save_corpus:
         CORPUS.mkdir(exist_ok=True)
         for i, (_, img) in enumerate(worst):

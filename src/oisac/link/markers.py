@@ -340,7 +340,14 @@ def _pair_kinds(
     if ii.size == 0:
         return kinds
     if not layout.stripes_long:
-        # a few runs tell little: a short edge must show the template's rings and bars in place
+        # a short edge is as long as the layout says in its markers' own extent along it (a
+        # wall of look-alikes repeats its pattern two rows on); then it must show the
+        # template's rings and bars in place (a few runs tell little)
+        ratio = dist / _extent_along(cands, sizes, centres[jj] - centres[ii], ii, jj)
+        fit = (params.short_edge_extent[0] < ratio) & (ratio < params.short_edge_extent[1])
+        ii, jj = ii[fit], jj[fit]
+        if ii.size == 0:
+            return kinds
         on = _on_template(gray, centres[ii], centres[jj], layout, params)
         return {(i, j): layout.stripes_short for i, j in zip(ii[on].tolist(), jj[on].tolist(), strict=True)}
     # every profile (two samples a pixel) in one sampling call
@@ -355,6 +362,26 @@ def _pair_kinds(
         if runs in expected:
             kinds[(i, j)] = expected[runs]
     return kinds
+
+
+def _extent_along(
+    cands: list[MarkerCandidate], sizes: np.ndarray, direction: np.ndarray, ii: np.ndarray, jj: np.ndarray
+) -> np.ndarray:
+    """(P,) mean extent of the two markers of each pair along the line joining them, pixels.
+
+    From each candidate's outer corners; its size (square root of the area) where it has none.
+    """
+    quads = np.full((len(cands), 4, 2), np.nan)
+    for n, c in enumerate(cands):
+        if c.quad is not None:
+            quads[n] = c.quad
+    u = direction / np.maximum(np.hypot(*direction.T), 1e-9)[:, None]
+    total = np.zeros(len(ii))
+    for idx in (ii, jj):
+        proj = np.einsum("pkj,pj->pk", quads[idx], u)
+        extent = proj.max(axis=1) - proj.min(axis=1)
+        total += np.where(np.isnan(extent), sizes[idx], extent)
+    return np.asarray(0.5 * total)
 
 
 def _on_template(

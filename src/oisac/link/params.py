@@ -73,6 +73,9 @@ class DetectorParams:
     """Largest centre distance of the two markers of an edge, in marker sizes."""
     pair_size_ratio: tuple[float, float] = (0.4, 2.5)
     """Range of the size ratio of the two markers of an edge."""
+    short_edge_extent: tuple[float, float] = (1.0, 2.9)
+    """Range of a short edge's length over its markers' mean extent along it (the layout's is
+    1.7; normal frames up to 60 degrees measured 1.53 to 2.46), checked before its template."""
     run_contrast: float = 20.0
     """Least white-black spread of a centre-to-centre profile to count its runs, grey levels."""
     run_hysteresis: float = 0.12
