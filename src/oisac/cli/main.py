@@ -191,43 +191,58 @@ def link_bench(
     angles: Sequence[float] | None = None,
     out: TextIO | None = None,
     camera_preset: str = "standard",
+    scheduler: str | None = None,
+    resume: bool = False,
 ) -> int:
     """Measure the link tables and write ``link_bench.json``, ``link_bench.png``, ``link_bench.md``.
 
+    The points run on the sweep engine (``scheduler``: a running Dask cluster's, default
+    ``$DASK_SCHEDULER_ADDRESS``; else ``workers`` local processes), each kept in
+    ``out_dir/sweep-store`` as it finishes; ``resume`` loads those instead of measuring them.
+
     Returns:
-        0 on success, 130 if interrupted (points finished so far are kept in the JSON).
+        0 on success, 130 if interrupted (points finished so far are kept).
 
     Raises:
-        InputError: Unknown camera preset (before anything is measured or written).
+        InputError: A bad argument or an unreachable scheduler (before anything is measured).
     """
     out = out or sys.stdout
     from oisac.experiments import link_bench as lb
+    from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep
     from oisac.sim.presets import preset
 
     check_int(frames, "--frames", 1)
     check_int(seed, "--seed", 0, MAX_SEED)
     check_int(workers, "--workers", 1, 1024)
     cam_preset = preset(camera_preset)
-
-    output_dir(out_dir)
     dist = tuple(distances) if distances else lb.DEFAULT_DISTANCES
     ang = tuple(angles) if angles else lb.DEFAULT_ANGLES
-    total = frames * 2 * (len(dist) + len(ang))
+    n_points = len(lb.check_points(frames, dist, ang, ("paper", "default")))
+    engine = Sweep.from_args(workers, scheduler)
+    output_dir(out_dir)
     json_path = out_dir / "link_bench.json"
-    with LazyBar(total=total, unit="frame", desc="link-bench") as bar:
+    with engine, LazyBar(total=n_points, unit="point", desc="link-bench") as bar:
+        print(engine.describe(), file=sys.stderr)
+        store = ResultStore(out_dir / STORE_DIR, resume=resume)
         try:
             points = lb.run_link_bench(
                 frames,
                 dist,
                 ang,
                 seed=seed,
-                workers=workers,
+                workers=engine,
                 json_path=json_path,
-                progress=bar.update,
+                progress=lambda _frames: bar.update(1),
                 camera_preset=cam_preset,
+                store=store,
             )
         except KeyboardInterrupt:
-            print(f"interrupted; finished points are in {json_path}", file=sys.stderr)
+            bar.close()
+            print(
+                f"interrupted; {len(store)} finished points are kept in {store.directory} "
+                "(--resume goes on from there)",
+                file=sys.stderr,
+            )
             return 130
     table = lb.format_table(points)
     (out_dir / "link_bench.md").write_text(table)
@@ -237,7 +252,14 @@ def link_bench(
     return 0
 
 
-def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None = None) -> int:
+def demo(
+    out_dir: Path,
+    frames: int,
+    seed: int,
+    workers: int,
+    out: TextIO | None = None,
+    scheduler: str | None = None,
+) -> int:
     """A quick look: one frame through camera model and receiver per mode, then a 6-point link table."""
     out = out or sys.stdout
     from oisac.sensing.geometry import RelativePose
@@ -267,7 +289,9 @@ def demo(out_dir: Path, frames: int, seed: int, workers: int, out: TextIO | None
             file=out,
         )
     # a quick table: three distances and two view angles (`oisac link-bench` measures them all)
-    return link_bench(frames, out_dir, seed, workers, distances=(0.5, 1.0, 2.0), angles=(0.0, 40.0), out=out)
+    return link_bench(
+        frames, out_dir, seed, workers, (0.5, 1.0, 2.0), (0.0, 40.0), out=out, scheduler=scheduler
+    )
 
 
 def _rounded(values: dict[str, Any]) -> dict[str, Any]:
@@ -275,22 +299,45 @@ def _rounded(values: dict[str, Any]) -> dict[str, Any]:
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in values.items()}
 
 
-def experiments(out_dir: Path, quick: bool, workers: int, out: TextIO | None = None) -> int:
+def experiments(
+    out_dir: Path,
+    quick: bool,
+    workers: int,
+    out: TextIO | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    trials: int | None = None,
+) -> int:
     """Run every scenario for both followers and write the report (the main job).
 
+    Every run is a task of the sweep engine (see :func:`link_bench`), kept in
+    ``out_dir/sweep-store``; ``resume`` loads those instead of running them again. ``trials``:
+    Monte Carlo trials per braking level and per scenario and follower.
+
     Returns:
-        0 on success, 130 if interrupted (finished stages are kept in ``metrics.json``).
+        0 on success, 130 if interrupted (finished runs are kept, finished stages in ``metrics.json``).
     """
     out = out or sys.stdout
-    from oisac.experiments.report import STAGE_SECONDS, run_experiments
+    from oisac.experiments.report import run_experiments, stage_seconds
+    from oisac.experiments.sweep import STORE_DIR, Sweep
 
     check_int(workers, "--workers", 1, 1024)
+    if trials is not None:
+        check_int(trials, "--trials", 2, 100_000)
+    engine = Sweep.from_args(workers, scheduler)
     output_dir(out_dir)
-    progress = StageProgress(STAGE_SECONDS)
+    progress = StageProgress(stage_seconds(trials))
     try:
-        metrics = run_experiments(out_dir, quick=quick, workers=workers, progress=progress)
+        with engine:
+            print(engine.describe(), file=sys.stderr)
+            metrics = run_experiments(out_dir, quick, engine, progress, trials=trials, resume=resume)
     except KeyboardInterrupt:
-        print(f"interrupted; finished stages are in {out_dir / 'metrics.json'}", file=sys.stderr)
+        progress.close()
+        print(
+            f"interrupted; finished runs are kept in {out_dir / STORE_DIR} and finished stages in "
+            f"{out_dir / 'metrics.json'} (--resume goes on from there)",
+            file=sys.stderr,
+        )
         return 130
     finally:
         progress.close()
@@ -356,6 +403,26 @@ def _add_mode(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_sweep(parser: argparse.ArgumentParser, resume: bool) -> None:
+    """The sweep engine's options: ``--workers``, ``--scheduler`` and (``resume``) ``--resume``."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: one a core; 1: in this process)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run on this Dask scheduler's cluster (`dask scheduler`, `dask worker`) instead; "
+        "default $DASK_SCHEDULER_ADDRESS",
+    )
+    if resume:
+        parser.add_argument(
+            "--resume", action="store_true", help="keep the runs an interrupted sweep into --out finished"
+        )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="oisac", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"oisac {_version()}")
@@ -388,9 +455,7 @@ def _parser() -> argparse.ArgumentParser:
         b.add_argument("--frames", type=int, default=frames, help=f"frames per point (default {frames})")
         b.add_argument("--out", type=Path, default=default_out, help=f"output folder (default {default_out})")
         b.add_argument("--seed", type=int, default=1, help="seed of every random draw (default 1)")
-        b.add_argument(
-            "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one a core)"
-        )
+        _add_sweep(b, resume=name == "link-bench")
         if name == "link-bench":
             b.add_argument("--distances", type=float, nargs="+", help="metres (default 0.5 ... 3.0)")
             b.add_argument("--angles", type=float, nargs="+", help="degrees (default 0 ... 60)")
@@ -405,8 +470,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
     e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
+    _add_sweep(e, resume=True)
     e.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one a core)"
+        "--trials",
+        type=int,
+        help="Monte Carlo: N random trials per braking level and per scenario and follower, with mean, "
+        "standard deviation and 95%% t-interval (default: 10 braking trials, 2 with --quick; one run "
+        "a scenario)",
     )
 
     t = sub.add_parser("tx", help="show frames full-screen for velocities on stdin or a UDP port")
@@ -503,9 +573,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.distances,
                 args.angles,
                 camera_preset=args.camera_preset,
+                scheduler=args.scheduler,
+                resume=args.resume,
             )
         if args.command == "experiments":
-            return experiments(args.out, args.quick, args.workers)
+            return experiments(
+                args.out, args.quick, args.workers, None, args.scheduler, args.resume, args.trials
+            )
         if args.command in ("tx", "rx"):
             from oisac.cli import live
 
@@ -523,7 +597,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return tune_ekf(args.out, args.workers)
         if args.command == "keygen":
             return keygen(args.output, args.passphrase, args.salt)
-        return demo(args.out, args.frames, args.seed, args.workers)
+        return demo(args.out, args.frames, args.seed, args.workers, scheduler=args.scheduler)
     except OisacError as err:
         print(f"oisac: error: {one_line(str(err))}", file=sys.stderr)
         return 2

@@ -13,13 +13,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from functools import partial
 from typing import Any
 
 import numpy as np
 
 from oisac.estimation.leader import LeaderEkfSettings
+from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog, simulate, steady_errors
@@ -35,6 +34,9 @@ __all__ = [
     "display_delay_table",
     "fault_table",
     "information_age",
+    "run_job",
+    "run_jobs",
+    "run_many",
     "segment_errors",
     "steady_errors",
 ]
@@ -163,7 +165,8 @@ def braking_scenario(v: float, base: Scenario | None = None) -> Scenario:
 Job = tuple[Scenario, str, LeaderEkfSettings | None, int]
 
 
-def _run(args: Job, robot: RobotModel | None = None) -> RunLog:
+def run_job(args: Job, robot: RobotModel | None = None) -> RunLog:
+    """One simulation of a job ``(scenario, follower, EKF settings or None, seed)``."""
     scenario, follower, ekf, seed = args
     # the EKF updates on every camera frame (the others act on the newest one per step)
     return simulate(
@@ -171,31 +174,56 @@ def _run(args: Job, robot: RobotModel | None = None) -> RunLog:
     )
 
 
-def run_many(
+_run = run_job  # the name the tests know
+
+
+def braking_numbers(job: Job, robot: RobotModel | None = None) -> dict[str, float]:
+    """One braking trial, reduced where it ran: braking distance, standing offset, what braking adds (m)."""
+    log = run_job(job, robot)
+    offset = braking_offset(log)
+    return {
+        "braking_distance_m": braking_distance(log),
+        "offset_m": offset,
+        "beyond_offset_m": max(0.0, _largest_shortfall(log) - offset),
+    }
+
+
+def job_task(fn: Callable[[Job, RobotModel | None], Any], job: Job, robot: RobotModel | None) -> Task:
+    """The sweep task ``fn(job, robot)``; its cost is the scenario's duration (three times for the EKF)."""
+    scenario, follower = job[0], job[1]
+    cost = scenario.duration * (3.0 if follower == "ekf" else 1.0)  # the EKF renders every frame
+    return Task(task_key(fn, job, robot), fn, (job, robot), cost=cost)
+
+
+def run_jobs(
+    fn: Callable[[Job, RobotModel | None], Any],
     jobs: Sequence[Job],
-    workers: int,
+    workers: int | Sweep = 1,
     progress: Callable[[int], object] | None = None,
     robot: RobotModel | None = None,
+    store: ResultStore | None = None,
+) -> list[Any]:
+    """``fn(job, robot)`` for every job on the sweep engine; results in job order."""
+    tasks = [job_task(fn, job, robot) for job in jobs]
+    step = None if progress is None else (lambda _i, _v: progress(1))
+    with engine_for(workers) as engine:
+        return engine.run(tasks, store, step)
+
+
+def run_many(
+    jobs: Sequence[Job],
+    workers: int | Sweep = 1,
+    progress: Callable[[int], object] | None = None,
+    robot: RobotModel | None = None,
+    store: ResultStore | None = None,
 ) -> list[RunLog]:
-    """Run simulations (in ``workers`` processes); results in job order.
+    """Run simulations on the sweep engine (``workers`` local processes, or a running engine).
 
     Each job's seed draws the trial's physical randomness from ``robot`` (the Turtlebot2
-    model if None): braking instant, initial offset, latency jitter, slip, calibration.
+    model if None): braking instant, initial offset, latency jitter, slip, calibration. The
+    logs come back in job order; with a ``store`` each is kept as it finishes.
     """
-    if workers <= 1:
-        out = []
-        for job in jobs:
-            out.append(_run(job, robot))
-            if progress is not None:
-                progress(1)
-        return out
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        out = []
-        for log in pool.map(partial(_run, robot=robot), jobs):
-            out.append(log)
-            if progress is not None:
-                progress(1)
-        return out
+    return run_jobs(run_job, jobs, workers, progress, robot, store)
 
 
 FAULT_CASES: tuple[tuple[str, Fault], ...] = (
@@ -241,10 +269,11 @@ def fault_row(name: str, fault: Fault, log: RunLog) -> dict[str, Any]:
 
 def fault_table(
     ekf: LeaderEkfSettings,
-    workers: int = 1,
+    workers: int | Sweep = 1,
     progress: Callable[[int], object] | None = None,
     robot: RobotModel | None = None,
     cases: Sequence[tuple[str, Fault]] = FAULT_CASES,
+    store: ResultStore | None = None,
 ) -> list[dict[str, Any]]:
     """The fault ``cases`` (every one by default) for oisac and the EKF on the ``faults`` scenario."""
     base = builtin_scenarios()["faults"]
@@ -255,7 +284,7 @@ def fault_table(
         for follower in ("oisac", "ekf"):
             jobs.append((sc, follower, ekf if follower == "ekf" else None, sc.seed))
             names.append((name, fault))
-    logs = run_many(jobs, workers, progress, robot)
+    logs = run_many(jobs, workers, progress, robot, store)
     return [fault_row(name, fault, log) for (name, fault), log in zip(names, logs, strict=True)]
 
 
@@ -263,9 +292,10 @@ def braking_sweep(
     ekf: LeaderEkfSettings | dict[str, LeaderEkfSettings],
     levels: Sequence[float] = BRAKING_LEVELS,
     trials: int = 10,
-    workers: int = 1,
+    workers: int | Sweep = 1,
     progress: Callable[[int], object] | None = None,
     robot: RobotModel | None = None,
+    store: ResultStore | None = None,
 ) -> list[dict[str, Any]]:
     """Braking distance per leader speed, ``trials`` seeds each, every follower.
 
@@ -278,9 +308,10 @@ def braking_sweep(
             each label is an EKF follower of its own in the rows.
         levels: Leader speeds, m/s.
         trials: Seeds per level and follower (``BRAKING_SEED0``, ...).
-        workers: Processes.
+        workers: Local worker processes, or a running sweep engine.
         progress: Called with 1 per finished run.
         robot: The physical robots (Turtlebot2 if None).
+        store: Where each finished trial is kept (and looked for first, when resuming).
 
     Returns:
         One row per run: ``v_l``, ``follower`` (oisac, paper or an EKF label), ``seed``,
@@ -304,17 +335,10 @@ def braking_sweep(
             for k in range(trials):
                 jobs.append((sc, kind, settings, BRAKING_SEED0 + k))
                 labels.append(label)
-    logs = run_many(jobs, workers, progress, robot)
+    numbers = run_jobs(braking_numbers, jobs, workers, progress, robot, store)
     rows = []
-    for (sc, _, used, seed), label, log in zip(jobs, labels, logs, strict=True):
-        row = {
-            "v_l": sc.segments[0].v,
-            "follower": label,
-            "seed": seed,
-            "braking_distance_m": braking_distance(log),
-            "offset_m": braking_offset(log),
-            "beyond_offset_m": max(0.0, _largest_shortfall(log) - braking_offset(log)),
-        }
+    for (sc, _, used, seed), label, got in zip(jobs, labels, numbers, strict=True):
+        row = {"v_l": sc.segments[0].v, "follower": label, "seed": seed, **got}
         rows.append(row)
         for other, same in ekfs.items():
             if used is not None and same == used and other != label:

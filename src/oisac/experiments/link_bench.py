@@ -14,7 +14,6 @@ import json
 import math
 import zlib
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from oisac.errors import InputError
+from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.files import write_text_atomic
 from oisac.link.codec import DEFAULT_VALUE_BITS, PAPER_VALUE_BITS
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
@@ -36,6 +36,7 @@ __all__ = [
     "PAPER_TABLE_I",
     "PAPER_TABLE_II",
     "LinkPoint",
+    "check_points",
     "format_table",
     "plot_link_bench",
     "run_link_bench",
@@ -197,7 +198,7 @@ def run_point(
 
 
 def _tasks(
-    distances: Iterable[float], angles: Iterable[float], modes: Iterable[str], seed: int
+    distances: Iterable[float], angles: Iterable[float], modes: Iterable[str]
 ) -> list[tuple[str, str, float, float]]:
     tasks = []
     for mode in modes:
@@ -205,6 +206,25 @@ def _tasks(
         tasks += [("distance", mode, float(d), 0.0) for d in distances]
         tasks += [("angle", mode, 1.0, float(a)) for a in angles]
     return tasks
+
+
+def check_points(
+    frames: int, distances: Iterable[float], angles: Iterable[float], modes: Iterable[str]
+) -> list[tuple[str, str, float, float]]:
+    """The table points ``(table, mode, distance, angle)`` of a link bench, its arguments checked.
+
+    Raises:
+        InputError: ``frames`` < 1, a distance outside [0.2, 10] m, an angle outside [0, 80]
+            degrees, or an unknown mode.
+    """
+    if frames < 1:
+        raise InputError(f"frames must be at least 1, got {frames}")
+    distances, angles = list(distances), list(angles)
+    if any(not 0.2 <= d <= 10 for d in distances):
+        raise InputError("distances must lie in [0.2, 10] m")
+    if any(not 0 <= a <= 80 for a in angles):
+        raise InputError("angles must lie in [0, 80] degrees")
+    return _tasks(distances, angles, modes)
 
 
 def _point_seed(seed: int, task: tuple[str, str, float, float], preset_name: str = "standard") -> list[int]:
@@ -231,12 +251,13 @@ def run_link_bench(
     angles: Sequence[float] = DEFAULT_ANGLES,
     modes: Sequence[str] = ("paper", "default"),
     seed: int = 1,
-    workers: int = 1,
+    workers: int | Sweep = 1,
     json_path: Path | None = None,
     progress: Callable[[int], object] | None = None,
     camera_preset: str | CameraPreset = "standard",
+    store: ResultStore | None = None,
 ) -> list[LinkPoint]:
-    """Run every table point; the JSON file is rewritten after each finished point.
+    """Run every table point on the sweep engine; the JSON file is rewritten after each finished point.
 
     Args:
         frames: Frames per point (>= 1).
@@ -244,52 +265,37 @@ def run_link_bench(
         angles: Table II view angles at 1.0 m, degrees (0 ... 80).
         modes: Link modes to measure side by side.
         seed: Base seed; each point derives its own stream from it.
-        workers: Processes to use (results do not depend on it).
+        workers: Local worker processes, or a running :class:`~oisac.experiments.sweep.Sweep`
+            (results do not depend on either).
         json_path: Where to keep the results so far (written atomically), or None.
         progress: Called with the number of frames each finished point adds.
         camera_preset: Camera preset (or its name, ``standard`` or ``kinect``) for every point;
             its name enters the point seeds unless it is ``standard``.
+        store: Where each finished point is kept (and looked for first, when resuming).
 
     Returns:
         Points in table order (by table, mode, distance/angle).
     """
-    if frames < 1:
-        raise InputError(f"frames must be at least 1, got {frames}")
-    if workers < 1:
+    if not isinstance(workers, Sweep) and workers < 1:
         raise InputError(f"workers must be at least 1, got {workers}")
-    if any(not 0.2 <= d <= 10 for d in distances):
-        raise InputError("distances must lie in [0.2, 10] m")
-    if any(not 0 <= a <= 80 for a in angles):
-        raise InputError("angles must lie in [0, 80] degrees")
+    points = check_points(frames, distances, angles, modes)
     cam_preset = _preset(camera_preset)
-    tasks = _tasks(distances, angles, modes, seed)
+    tasks = []
+    for t in points:
+        point_seed = _point_seed(seed, t, cam_preset.name)
+        kwargs = {"frames": frames, "seed": point_seed, "camera_preset": cam_preset}
+        tasks.append(Task(task_key(run_point, t, kwargs), run_point, t, kwargs))
     done: dict[tuple[str, str, float, float], LinkPoint] = {}
 
-    def record(task: tuple[str, str, float, float], point: LinkPoint) -> None:
-        done[task] = point
+    def record(index: int, point: LinkPoint) -> None:
+        done[points[index]] = point
         if json_path is not None:
             _write_json_atomic(json_path, results_json(sorted_points(done), frames, seed, cam_preset.name))
         if progress is not None:
             progress(frames)
 
-    if workers == 1:
-        for task in tasks:
-            point_seed = _point_seed(seed, task, cam_preset.name)
-            record(task, run_point(*task, frames=frames, seed=point_seed, camera_preset=cam_preset))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {
-                pool.submit(
-                    run_point,
-                    *t,
-                    frames=frames,
-                    seed=_point_seed(seed, t, cam_preset.name),
-                    camera_preset=cam_preset,
-                ): t
-                for t in tasks
-            }
-            for fut in as_completed(futures):
-                record(futures[fut], fut.result())
+    with engine_for(workers) as engine:
+        engine.run(tasks, store, record)
     return sorted_points(done)
 
 

@@ -1,38 +1,36 @@
 """``oisac experiments``: every scenario for both followers, a Markdown report with plots.
 
 Writes into the output folder: ``report.md``, ``metrics.json`` (rewritten after each stage, so
-an interrupted run keeps what it finished), PNG plots, per-run CSV logs, and the link tables.
+an interrupted run keeps what it finished), PNG plots, per-run CSV logs, the link tables, and
+``sweep-store/``: every finished run, from which ``--resume`` goes on.
 """
 
 from __future__ import annotations
 
-import csv
 import json
-import math
-import os
-import platform
 import time
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from oisac.experiments import ekf_tuning as et
 from oisac.experiments import formation as fm
 from oisac.experiments import link_bench as lb
+from oisac.experiments import trials as tr
 from oisac.experiments.goals import BRAKING_FOLLOWERS, braking_levels, cell, fmt, goals, headline, num
 from oisac.experiments.plots import plot_braking, plot_run_pair
+from oisac.experiments.report_io import _atomic_json, _machine, json_ready, trials_section, write_log_csv
 from oisac.experiments.security import forgery_campaign
-from oisac.files import write_text_atomic
+from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep, Task, engine_for, task_key
 from oisac.link.receiver import MAX_KEYED_DECODES
 from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog
 from oisac.sim.scenario import builtin_scenarios
 
-__all__ = ["braking_levels", "headline", "json_ready", "run_experiments", "write_log_csv"]
+__all__ = ["braking_levels", "headline", "json_ready", "run_experiments", "stage_seconds", "write_log_csv"]
 
 Progress = Callable[[str, int, int], None]  # stage, done, total
 
@@ -40,62 +38,60 @@ Progress = Callable[[str, int, int], None]  # stage, done, total
 #: The main job's stages with progress, in order, and their wall time (s) in the run measured for
 #: the README (2-core Intel Xeon, idle): the overall ETA weighs them so.
 STAGE_SECONDS = {"formation runs": 66.0, "braking": 118.0, "faults": 29.0, "link tables": 71.0}
+#: Seconds of one scenario trial of every follower (``--trials``), in the same run's terms.
+TRIAL_SECONDS = 45.0
 
 
-def write_log_csv(log: RunLog, path: Path) -> None:
-    """One CSV row per control step (10 Hz), columns as in :class:`~oisac.sim.runner.RunLog`."""
-    if not log.rows:
-        path.write_text("")
-        return
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(log.rows[0]))
-        writer.writeheader()
-        for row in log.rows:
-            writer.writerow({k: f"{v:.6g}" for k, v in row.items()})
-
-
-def json_ready(data: Any) -> Any:
-    """``data`` with NaN and infinities as None and numpy scalars as Python numbers (valid JSON)."""
-    if isinstance(data, dict):
-        return {str(k): json_ready(v) for k, v in data.items()}
-    if isinstance(data, list | tuple):
-        return [json_ready(v) for v in data]
-    if isinstance(data, bool | np.bool_):
-        return bool(data)
-    if isinstance(data, int | np.integer):
-        return int(data)
-    if isinstance(data, float | np.floating):
-        return float(data) if math.isfinite(data) else None
-    return data
-
-
-def _atomic_json(path: Path, data: Any) -> None:
-    write_text_atomic(path, json.dumps(json_ready(data), indent=1, allow_nan=False))
-
-
-def _machine() -> str:
-    cpu = platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__}"
+def stage_seconds(trials: int | None = None) -> dict[str, float]:
+    """The stages' expected wall times (s) for the ETA: :data:`STAGE_SECONDS`, scaled for ``trials``."""
+    if trials is None:
+        return dict(STAGE_SECONDS)
+    return {
+        "formation runs": STAGE_SECONDS["formation runs"],
+        "scenario trials": TRIAL_SECONDS * (trials - 1),
+        "braking": STAGE_SECONDS["braking"] * trials / 10,
+        "faults": STAGE_SECONDS["faults"],
+        "link tables": STAGE_SECONDS["link tables"],
+    }
 
 
 def run_experiments(
-    out: Path, quick: bool = False, workers: int = 2, progress: Progress | None = None
+    out: Path,
+    quick: bool = False,
+    workers: int | Sweep = 2,
+    progress: Progress | None = None,
+    trials: int | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Run every experiment and write the report; returns the metrics.
+
+    Every run is a task of the sweep engine, kept in ``out/sweep-store`` as it finishes.
 
     Args:
         out: Output folder (created).
         quick: A smoke pass: 2 braking trials per level instead of 10, formation runs of 30 s
             (the U-shape whole), three fault cases instead of seven, 30 link-table frames per
             point instead of 200, 2000 forged frames instead of 20000.
-        workers: Processes for the independent runs.
+        workers: Local worker processes, or a running :class:`~oisac.experiments.sweep.Sweep`.
         progress: Called with ``(stage, done, total)``.
+        trials: Monte Carlo trials (>= 2) per braking level and per scenario and follower,
+            summarised by mean, standard deviation and 95% t-interval; None: the default pass.
+        resume: Load the runs an interrupted pass into ``out`` finished instead of running them.
     """
+    with engine_for(workers) as engine:
+        store = ResultStore(out / STORE_DIR, resume=resume)
+        return _run_experiments(out, quick, engine, store, progress, trials)
+
+
+def _run_experiments(
+    out: Path,
+    quick: bool,
+    engine: Sweep,
+    store: ResultStore,
+    progress: Progress | None,
+    trials: int | None,
+) -> dict[str, Any]:
+    workers = engine
     out.mkdir(parents=True, exist_ok=True)
     logs_dir = out / "logs"
     logs_dir.mkdir(exist_ok=True)
@@ -127,14 +123,16 @@ def run_experiments(
     runs = ["circle", "circle_feasible", "straight", "u_shape"]
     followers = fm.FOLLOWERS
     jobs: list[fm.Job] = []
+    ran: dict[str, Any] = {}
     for name in runs:
         s = sc[name].with_(duration=min(sc[name].duration, 30.0)) if quick and name != "u_shape" else sc[name]
         jobs += [(s, f, ekf if f == "ekf" else None, s.seed) for f in followers]
+        ran[name] = s
     # ablations: no smoother (start-stop), queue size 50 (stale packets)
     no_smooth = sc["circle"].with_(name="circle_no_smoother", follower={"smoother": False})
     queue50 = sc["u_shape"].with_(name="u_shape_queue50", queue_size=50)
     jobs += [(no_smooth, "oisac", None, no_smooth.seed), (queue50, "oisac", None, queue50.seed)]
-    logs = fm.run_many(jobs, workers, stage("formation runs", len(jobs)))
+    logs = fm.run_many(jobs, workers, stage("formation runs", len(jobs)), store=store)
     by: dict[tuple[str, str], RunLog] = {(log.scenario.name, log.follower): log for log in logs}
     for log in logs:
         write_log_csv(log, logs_dir / f"{log.scenario.name}_{log.follower}.csv")
@@ -181,6 +179,19 @@ def run_experiments(
     }
     metrics["formation"] = res
     _atomic_json(mpath, metrics)
+    if trials is not None:  # trial 0 of each scenario is the run above
+        settles = {name: 5.0 if name == "u_shape" else settle for name in runs}
+        first = {(n, f): fm.steady_errors(by[(n, f)], settles[n]) for n in runs for f in followers}
+        scenario_trials = tr.scenario_trials(
+            {n: (ran[n], settles[n]) for n in runs},
+            followers,
+            ekf,
+            trials,
+            engine,
+            stage("scenario trials", (trials - 1) * len(runs) * len(followers)),
+            store,
+            first,
+        )
     for name, title, path, velocity in (
         ("circle", "circle (paper's set-point)", "circle.png", False),
         ("circle_feasible", "circle (holdable set-point)", "circle_feasible.png", False),
@@ -192,12 +203,14 @@ def run_experiments(
     )
 
     # experiment 2: braking, every follower, the EKF twice (tuned; best on the test scenarios)
-    trials = 2 if quick else 10
+    n_braking = trials or (2 if quick else 10)
     ekfs = {"ekf": ekf, "ekf_best": ekf_best}
-    n_runs = trials * len(fm.BRAKING_LEVELS) * (2 + len(set(ekfs.values())))
-    braking = fm.braking_sweep(ekfs, trials=trials, workers=workers, progress=stage("braking", n_runs))
+    n_runs = n_braking * len(fm.BRAKING_LEVELS) * (2 + len(set(ekfs.values())))
+    braking = fm.braking_sweep(
+        ekfs, trials=n_braking, workers=workers, progress=stage("braking", n_runs), store=store
+    )
     metrics["braking"] = {
-        "trials": trials,
+        "trials": n_braking,
         "drive_s": fm.BRAKING_DRIVE_S,
         "stop_s": fm.BRAKING_STOP_S,
         "levels": braking_levels(braking),
@@ -209,11 +222,23 @@ def run_experiments(
     # faults (safety and recovery)
     # the quick pass: one dropout, the occlusion and the dead stop only
     cases = [fm.FAULT_CASES[k] for k in (1, 4, 6)] if quick else list(fm.FAULT_CASES)
-    metrics["faults"] = fm.fault_table(ekf, workers, stage("faults", 2 * len(cases)), cases=cases)
+    metrics["faults"] = fm.fault_table(
+        ekf, workers, stage("faults", 2 * len(cases)), cases=cases, store=store
+    )
     _atomic_json(mpath, metrics)
+    if trials is not None:
+        metrics["trials"] = {
+            "n": trials,
+            "interval": tr.INTERVAL,
+            "braking": tr.braking_intervals(braking),
+            "scenarios": scenario_trials,
+        }
+        _atomic_json(mpath, metrics)
 
     # forged frames against a keyed receiver
-    metrics["forgery"] = forgery_campaign(2000 if quick else 20000)
+    n_forged = 2000 if quick else 20000
+    forgery = Task(task_key(forgery_campaign, n_forged), forgery_campaign, (n_forged,))
+    metrics["forgery"] = engine.run([forgery], store)[0]
     _atomic_json(mpath, metrics)
 
     # display delay (Table III)
@@ -223,7 +248,7 @@ def run_experiments(
     # link tables, fewer frames than the full link bench
     frames = 30 if quick else 200
     link_step = stage("link tables", frames * 2 * (len(lb.DEFAULT_DISTANCES) + len(lb.DEFAULT_ANGLES)))
-    points = lb.run_link_bench(frames, workers=workers, progress=link_step)
+    points = lb.run_link_bench(frames, workers=workers, progress=link_step, store=store)
     lb.plot_link_bench(points, out / "link_tables.png")
     metrics["link"] = {"frames_per_point": frames, "points": [asdict(p) for p in points]}
     metrics["headline"] = headline(metrics)
@@ -366,6 +391,10 @@ def _report(m: dict[str, Any], link_table: str) -> str:
         "",
         "![braking](braking.png)",
         "",
+    ]
+    if "trials" in m:
+        lines += trials_section(m["trials"])
+    lines += [
         "## Experiment 3: U-shape",
         "",
     ]
