@@ -110,21 +110,24 @@ def rank_quads(
     previous: np.ndarray | None,
     params: DetectorParams,
     counters: dict[str, int],
-) -> list[tuple[int, int, int, int]]:
+) -> np.ndarray:
     """Convex quadruples A, B, C, D whose A-C and B-D are short edges, best first, distinct.
 
     Best is nearest ``previous`` if given, else largest. Screens made of the same markers
     (:func:`marker_ids`) are one: the best of them is kept, found by sorting, not by pairs.
+
+    Returns:
+        (K, 4) candidate indices of A, B, C, D.
     """
     if len(matchings) == 0:
-        return []
+        return np.zeros((0, 4), dtype=np.intp)
     quads = _short_sided(centres, matchings, shorts)
     counters["screens"] = counters.get("screens", 0) + len(quads)
     if len(quads) == 0:
-        return []
+        return quads
     counters["duplicate_checks"] = counters.get("duplicate_checks", 0) + len(quads)
     if len(quads) == 1:
-        return [(int(quads[0, 0]), int(quads[0, 1]), int(quads[0, 2]), int(quads[0, 3]))]
+        return quads
     n = len(centres)
     q = centres[quads]
     if previous is not None:
@@ -140,7 +143,7 @@ def rank_quads(
         key = ((ids[:, 0] * n + ids[:, 1]) * n + ids[:, 2]) * n + ids[:, 3]  # one integer a screen
         _, first = np.unique(key, return_index=True)
         quads = quads[np.sort(first)]
-    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in quads]
+    return np.asarray(quads, dtype=np.intp)
 
 
 def _short_sided(centres: np.ndarray, matchings: np.ndarray, shorts: set[tuple[int, int]]) -> np.ndarray:
@@ -160,7 +163,8 @@ def _short_sided(centres: np.ndarray, matchings: np.ndarray, shorts: set[tuple[i
     ok = order[:, 0] >= 0
     quads = np.take_along_axis(matchings, np.maximum(order, 0), axis=1)[ok]
     n = len(centres)
-    short_keys = np.array([min(p) * n + max(p) for p in shorts], dtype=np.intp)
+    pairs = np.array(list(shorts), dtype=np.intp).reshape(-1, 2)
+    short_keys = pairs.min(axis=1) * n + pairs.max(axis=1)
     ac = np.minimum(quads[:, 0], quads[:, 2]) * n + np.maximum(quads[:, 0], quads[:, 2])
     bd = np.minimum(quads[:, 1], quads[:, 3]) * n + np.maximum(quads[:, 1], quads[:, 3])
     return np.asarray(quads[np.isin(ac, short_keys) & np.isin(bd, short_keys)], dtype=np.intp)

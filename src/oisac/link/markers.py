@@ -16,12 +16,13 @@ import cv2
 import numpy as np
 
 from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quads
+from oisac.link.edges import pair_kinds
 from oisac.link.layout import ScreenLayout
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
 from oisac.link.results import MarkerCandidate
 
-__all__ = ["MarkerCandidate", "find_candidates", "find_screen", "stripe_score"]
+__all__ = ["MarkerCandidate", "find_candidates", "find_screen", "screen_indices", "stripe_score"]
 
 _FEW_NESTS = 32  # up to this many nested contours, nests are walked one by one
 
@@ -115,7 +116,10 @@ def _nests(
     """Contours nested three deep with the right areas, to examine one by one.
 
     Clutter gives thousands of contours: all areas and nesting tests at once, in numpy, so
-    that the per-contour calls are only for the few that pass. Each nest keeps
+    that the per-contour calls are only for the few that pass. Areas are computed only for
+    the contours that have grandchildren and for those children and grandchildren (in a
+    wall of random data cells, a quarter of the contours and a tenth of their points); the
+    others are no marker's outer, hole or core contour (their area is left 0). Each nest keeps
     ``p.max_per_nest`` members; over the candidate cap, the choice of :func:`_cap` is made
     here already from the contours' box centres.
 
@@ -123,7 +127,10 @@ def _nests(
         ``(picked, core, areas, depth)``: indices to examine, outermost of each nest first,
         then by size; and for every contour its core contour, area and depth in its nest.
     """
-    areas = _contour_areas(contours)
+    areas = np.zeros(len(contours))
+    need = np.flatnonzero(_in_deep_nests(parent))
+    if need.size:
+        areas[need] = _contour_areas([contours[i] for i in need.tolist()])
     hole = _largest_children(parent, areas)
     core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
     ok = (areas >= p.min_area_px) & (core >= 0)
@@ -144,6 +151,21 @@ def _nests(
         near = rest[np.argsort(np.hypot(*(box - focus).T), kind="stable")[: slack - head.size]]
         picked = np.concatenate([head, near])
     return picked, core, areas, depth
+
+
+def _in_deep_nests(parent: np.ndarray) -> np.ndarray:
+    """(N,) whether each contour has a grandchild, or is a child or grandchild of one that has."""
+    n = len(parent)
+    kids = parent >= 0
+    has_child = np.zeros(n, dtype=bool)
+    has_child[parent[kids]] = True
+    grand = np.zeros(n, dtype=bool)
+    grand[parent[has_child & kids]] = True
+    need = grand.copy()
+    need[kids] |= grand[parent[kids]]
+    up2 = np.where(kids, parent[np.maximum(parent, 0)], -1)
+    need[up2 >= 0] |= grand[up2[up2 >= 0]]
+    return need
 
 
 def _cap(found: list[tuple[int, MarkerCandidate]], cap: int, focus: np.ndarray) -> list[MarkerCandidate]:
@@ -236,7 +258,7 @@ def _box_centres(contours: Sequence[np.ndarray]) -> np.ndarray:
     """(N, 2) centres of the contours' bounding boxes."""
     if len(contours) == 0:
         return np.zeros((0, 2))
-    lengths = np.fromiter((len(c) for c in contours), dtype=np.intp, count=len(contours))
+    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
     pts = np.concatenate(contours).reshape(-1, 2)
     starts = np.zeros(len(contours), dtype=np.intp)
     np.cumsum(lengths[:-1], out=starts[1:])
@@ -267,7 +289,7 @@ def _clear_speckle(
 
 def _contour_areas(contours: Sequence[np.ndarray]) -> np.ndarray:
     """Polygon areas of all contours (what ``cv2.contourArea`` gives), by the shoelace formula."""
-    lengths = np.fromiter((len(c) for c in contours), dtype=np.intp, count=len(contours))
+    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
     pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
     starts = np.zeros(len(contours), dtype=np.intp)
     np.cumsum(lengths[:-1], out=starts[1:])
@@ -287,120 +309,6 @@ def _largest_children(parent: np.ndarray, areas: np.ndarray) -> np.ndarray:
         last = np.append(p[1:] != p[:-1], True)
         best[p[last]] = order[last]
     return best
-
-
-def _count_white_runs(profile: np.ndarray, params: DetectorParams = DEFAULT_PARAMS) -> int:
-    """White runs in a profile, with hysteresis; -1 if it has too little contrast."""
-    k = max(profile.size // 20, 0)  # the 5% tails are outliers
-    part = np.partition(profile, [k, profile.size - 1 - k])
-    lo, hi = float(part[k]), float(part[profile.size - 1 - k])
-    if hi - lo < params.run_contrast:
-        return -1
-    mid, hyst = (lo + hi) / 2, params.run_hysteresis * (hi - lo)
-    # samples inside the hysteresis band keep the previous state, so drop them
-    decided = profile[(profile > mid + hyst) | (profile < mid - hyst)] > mid
-    if decided.size == 0:
-        return 0
-    rises = int(np.count_nonzero(decided[1:] & ~decided[:-1]))
-    return rises + int(decided[0])
-
-
-def _pair_kinds(
-    gray: np.ndarray,
-    cands: list[MarkerCandidate],
-    layout: ScreenLayout,
-    params: DetectorParams = DEFAULT_PARAMS,
-) -> dict[tuple[int, int], int]:
-    """Stripe count (long or short edge) seen between candidate pairs that show one.
-
-    A centre-to-centre profile crosses two white runs in each marker plus the white stripes.
-    Blur may merge a few runs, so the counts are taken with a tolerance (ranges kept apart);
-    the homography check of every stripe afterwards is exact.
-    """
-    short = 4 + (layout.stripes_short + 1) // 2
-    expected = {r: layout.stripes_short for r in range(short - 1, short + 2)}
-    if layout.stripes_long:
-        long = 4 + (layout.stripes_long + 1) // 2
-        expected.update({r: layout.stripes_long for r in range(max(short + 2, long - 3), long + 2)})
-    kinds: dict[tuple[int, int], int] = {}
-    if len(cands) < 2:
-        return kinds
-    centres = np.array([c.centre for c in cands])
-    sizes = np.array([c.size for c in cands])
-    ii, jj = np.triu_indices(len(cands), 1)
-    ratio = sizes[ii] / sizes[jj]
-    dist = np.hypot(*(centres[jj] - centres[ii]).T)
-    mean_size = 0.5 * (sizes[ii] + sizes[jj])
-    # neighbours are at least a marker apart (the default layout's short edges: 1.6 sizes, less
-    # when a bright screen blooms and the outer contours grow)
-    lo, hi = params.pair_size_ratio
-    near = (lo < ratio) & (ratio < hi)
-    near &= (params.min_pair_gap * mean_size < dist) & (dist < params.max_pair_gap * mean_size)
-    ii, jj, dist = ii[near], jj[near], dist[near]
-    if ii.size == 0:
-        return kinds
-    if not layout.stripes_long:
-        # a short edge is as long as the layout says in its markers' own extent along it (a
-        # wall of look-alikes repeats its pattern two rows on); then it must show the
-        # template's rings and bars in place (a few runs tell little)
-        ratio = dist / _extent_along(cands, sizes, centres[jj] - centres[ii], ii, jj)
-        fit = (params.short_edge_extent[0] < ratio) & (ratio < params.short_edge_extent[1])
-        ii, jj = ii[fit], jj[fit]
-        if ii.size == 0:
-            return kinds
-        on = _on_template(gray, centres[ii], centres[jj], layout, params)
-        return {(i, j): layout.stripes_short for i, j in zip(ii[on].tolist(), jj[on].tolist(), strict=True)}
-    # every profile (two samples a pixel) in one sampling call
-    counts = (2 * dist).astype(np.intp) + 1
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    pair = np.repeat(np.arange(ii.size), counts)
-    t = (np.arange(int(counts.sum())) - starts[pair]) / np.maximum(counts[pair] - 1, 1)
-    pts = centres[ii[pair]] + t[:, None] * (centres[jj[pair]] - centres[ii[pair]])
-    values = sample(gray, pts)
-    for n, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
-        runs = _count_white_runs(values[starts[n] : starts[n] + counts[n]], params)
-        if runs in expected:
-            kinds[(i, j)] = expected[runs]
-    return kinds
-
-
-def _extent_along(
-    cands: list[MarkerCandidate], sizes: np.ndarray, direction: np.ndarray, ii: np.ndarray, jj: np.ndarray
-) -> np.ndarray:
-    """(P,) mean extent of the two markers of each pair along the line joining them, pixels.
-
-    From each candidate's outer corners; its size (square root of the area) where it has none.
-    """
-    quads = np.full((len(cands), 4, 2), np.nan)
-    for n, c in enumerate(cands):
-        if c.quad is not None:
-            quads[n] = c.quad
-    u = direction / np.maximum(np.hypot(*direction.T), 1e-9)[:, None]
-    total = np.zeros(len(ii))
-    for idx in (ii, jj):
-        proj = np.einsum("pkj,pj->pk", quads[idx], u)
-        extent = proj.max(axis=1) - proj.min(axis=1)
-        total += np.where(np.isnan(extent), sizes[idx], extent)
-    return np.asarray(0.5 * total)
-
-
-def _on_template(
-    gray: np.ndarray, start: np.ndarray, end: np.ndarray, layout: ScreenLayout, params: DetectorParams
-) -> np.ndarray:
-    """Which centre-to-centre lines alternate where a short edge of the layout does, (N,) bool.
-
-    A short edge keeps its depth along its length when the screen turns about its vertical
-    axis, so its rings, gaps and bars sit at the layout's own fractions of the line; at most
-    one neighbouring pair of samples may be out of order.
-    """
-    fractions, white = layout.edge_template(horizontal=False)
-    pts = start[:, None, :] + fractions[None, :, None] * (end - start)[:, None, :]
-    values = sample(gray, pts.reshape(-1, 2)).reshape(len(start), -1)
-    sign = np.where(white[1:], 1.0, -1.0)
-    wrong = ((np.diff(values, axis=1) * sign) <= 0).sum(axis=1)
-    spread = values[:, white].mean(axis=1) - values[:, ~white].mean(axis=1)
-    ok = (wrong <= params.template_misses) & (spread >= params.template_contrast)
-    return np.asarray(ok, dtype=bool)
 
 
 def stripe_score(
@@ -444,6 +352,23 @@ def find_screen(
 ) -> list[tuple[MarkerCandidate, ...]]:
     """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
+    As :func:`screen_indices`, with the candidates themselves ``(A, B, C, D)``.
+    """
+    quads = screen_indices(gray, cands, layout, previous, params, counters, rotation)
+    return [tuple(cands[n] for n in q) for q in quads.tolist()]
+
+
+def screen_indices(
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    previous: np.ndarray | None = None,
+    params: DetectorParams = DEFAULT_PARAMS,
+    counters: dict[str, int] | None = None,
+    rotation: int = 0,
+) -> np.ndarray:
+    """Quadruples of candidates with the stripe pattern of the screen's four edges.
+
     Args:
         gray: (H, W) uint8 full image.
         cands: Candidates from :func:`find_candidates`.
@@ -456,9 +381,10 @@ def find_screen(
             nearest the same moving point are kept.
 
     Returns:
-        Candidates ``(A, B, C, D)``, best first (nearest ``previous``, else largest), distinct.
+        (M, 4) indices into ``cands`` of ``A, B, C, D``, best first (nearest ``previous``,
+        else largest), distinct.
     """
-    kinds = _pair_kinds(gray, cands, layout, params)
+    kinds = pair_kinds(gray, cands, layout, params)
     shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
     centres = np.array([c.centre for c in cands]).reshape(-1, 2)
     sizes = np.array([c.size for c in cands])
@@ -470,5 +396,4 @@ def find_screen(
     else:
         focus = focus_point(gray.shape, (0, 0), rotation) if len(shorts) > params.max_short_edges else None
         matchings = facing_short_edges(centres, sizes, shorts, params, work, focus)
-    quads = rank_quads(centres, sizes, matchings, shorts, previous, params, work)
-    return [tuple(cands[n] for n in q) for q in quads]
+    return rank_quads(centres, sizes, matchings, shorts, previous, params, work)

@@ -103,6 +103,9 @@ class DetectorParams:
     max_data_checks: int = 48
     """Screens per pass whose data area is scored (of those that passed the stripe check, in
     the order above: untried first, the overflow rotating)."""
+    max_data_checks_cluttered: int = 16
+    """The same in clutter (a pass over ``max_candidates``), where the screens that share no
+    marker with another go first: a wall of look-alikes sharing markers is not scored in full."""
     max_quads: int = 12
     """Screens per pass that passed the stripe check and are ranked by their data area."""
     min_stripe_score: float = 0.9
@@ -166,6 +169,7 @@ class DetectorParams:
             "max_screen_pairs",
             "max_stripe_checks",
             "max_data_checks",
+            "max_data_checks_cluttered",
             "max_quads",
             "retrack_after",
             "max_screens",

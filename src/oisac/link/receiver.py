@@ -25,22 +25,22 @@ import cv2
 import numpy as np
 
 from oisac.core.camera import CameraIntrinsics
-from oisac.errors import DecodeError, InputError
-from oisac.link.assembly import nearest_quad
+from oisac.errors import InputError
+from oisac.link.assembly import marker_ids, nearest_quad
 from oisac.link.auth import FreshnessVerifier, LinkKey
-from oisac.link.codec import decode_paper
 from oisac.link.copies import CopyDecoder
+from oisac.link.decoding import MatrixDecoder
 from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
-from oisac.link.markers import MarkerCandidate, find_candidates, find_screen, stripe_score
-from oisac.link.memory import FailedScreens, rotate
-from oisac.link.modulation import FftModem
+from oisac.link.markers import MarkerCandidate, find_candidates, screen_indices, stripe_score
+from oisac.link.memory import FailedScreens
 from oisac.link.packet import Mode, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
-from oisac.link.refine import diagonal_centres, sample
+from oisac.link.ranking import ScreenRanker
+from oisac.link.refine import diagonal_centres
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
-from oisac.link.scoring import cell_samples, data_scores, homographies, stripe_scores
+from oisac.link.scoring import homographies
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 
@@ -118,11 +118,19 @@ class Receiver:
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
         self._copies = CopyDecoder(self.layout, self.limits, self.verifier)
-        self._fft = FftModem()
-        n = (self.layout.cells_x, self.layout.rows_total) if self.mode is Mode.DEFAULT else (self._fft.n,) * 2
-        self._sample_screen = cell_samples(self.layout.data_rect_px, *n)
+        self._matrix = MatrixDecoder(self.layout, self.mode, self._copies, self.limits, self._warp())
         # for ranking screens, each cell's centre and four corners of its inner half
-        self._rank_samples = self._sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
+        rank_samples = self._matrix.sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
+        score_data = self.mode is Mode.DEFAULT and not self.layout.stripes_long
+        self._ranker = ScreenRanker(
+            self.layout,
+            self.params,
+            rank_samples,
+            len(_RANK_SUBS),
+            self._homographies,
+            self._warp(),
+            score_data,
+        )
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
@@ -344,7 +352,8 @@ class Receiver:
             rotation = len(blocks) * self._frame + n  # each pass and frame gathers elsewhere
             cands = find_candidates(roi, block, (x0, y0), p, rotation, state.counters)
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
-            if window is None and len(cands) >= p.max_candidates:
+            cluttered = window is None and len(cands) >= p.max_candidates
+            if cluttered:
                 self._cluttered = True
                 state.counters["cluttered"] = 1
                 used = state.budget_start - state.budget[0]
@@ -352,7 +361,7 @@ class Receiver:
                 state.budget_start -= state.budget[0] - left  # so that the count stays true
                 state.budget[0] = left
             t = time.perf_counter()
-            for found in self._match(gray, cands, window is not None, state, rotation):
+            for found in self._match(gray, cands, window is not None, state, rotation, cluttered):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
@@ -361,49 +370,41 @@ class Receiver:
                 return  # degraded mode from this pass on
 
     def _match(
-        self, gray: np.ndarray, cands: list[MarkerCandidate], tracking: bool, state: _Image, rotation: int
+        self,
+        gray: np.ndarray,
+        cands: list[MarkerCandidate],
+        tracking: bool,
+        state: _Image,
+        rotation: int,
+        cluttered: bool,
     ) -> Iterator[_Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
-        Screens at the points in ``state.tried`` (already decoded in this image) are skipped.
-        Screens that failed in recent frames go after the others, and beyond ``max_quads``
-        the lower-ranked ones rotate from frame to frame.
+        Screens at the points in ``state.tried`` (already decoded in this image) are skipped;
+        the order is :class:`~oisac.link.ranking.ScreenRanker`'s.
         """
         if len(cands) < 4:
             return
         p = self.params
         if tracking and self._last is not None:
             near = nearest_quad(cands, self._last, self._last_size, p)
-            quads = [near] if near is not None else []
+            index = {id(c): n for n, c in enumerate(cands)}
+            quads = np.array([[index[id(c)] for c in near]] if near is not None else [], dtype=np.intp)
         else:
-            quads = find_screen(gray, cands, self.layout, self._last, p, state.counters, rotation)
-        if not quads:
+            quads = screen_indices(gray, cands, self.layout, self._last, p, state.counters, rotation)
+        if len(quads) == 0:
             return
-        coarse = np.array([[c.centre for c in q] for q in quads])  # (M, 4, 2)
-        sizes = np.array([[c.size for c in q] for q in quads]).mean(axis=1)
+        centres = np.array([c.centre for c in cands])
+        cand_sizes = np.array([c.size for c in cands])
+        coarse = centres[quads]  # (M, 4, 2)
+        sizes = cand_sizes[quads].mean(axis=1)
+        ids = marker_ids(centres, cand_sizes, p.duplicate_tolerance)[quads]
         failed = self._failed.failed_at(coarse.mean(axis=1), sizes)
-        # screens that failed recently go after the others (least recently first), the overflow
-        # rotates, and the stages can find one screen again: checking it twice tells nothing new
-        pick = np.array(rotate(np.argsort(failed, kind="stable").tolist(), p.max_stripe_checks, rotation))
-        if state.tried:
-            gap = np.abs(coarse[pick][:, None] - np.array(state.tried)[None]).max(axis=(2, 3))
-            pick = pick[(gap >= p.duplicate_tolerance * sizes[pick][:, None]).all(axis=1)]
-        if pick.size == 0:
-            return
-        state.counters["quads"] = state.counters.get("quads", 0) + int(pick.size)
-        hom = self._homographies(coarse[pick])
-        ok = np.flatnonzero(stripe_scores(gray, hom, self.layout, p, self._warp()) >= p.min_stripe_score)
-        ok = ok[: p.max_data_checks]
-        if ok.size > 1 and self.mode is Mode.DEFAULT and not self.layout.stripes_long:
-            # without long-edge stripes, the sides of two neighbouring screens also make a
-            # quadruple, whose inside is the gap between them: real data is black and white,
-            # in cells of one level each, and its copies alike
-            alike, data = data_scores(
-                gray, hom[ok], self._rank_samples, self.layout.copies, p, self._warp(), len(_RANK_SUBS)
-            )
-            ok = ok[np.lexsort((-data, ~alike, failed[pick[ok]]))]
-        for n in pick[ok[: p.max_quads]].tolist():
-            quad = quads[n]
+        tried = np.array(state.tried).reshape(-1, 4, 2)
+        work = state.counters
+        order = self._ranker.order(gray, coarse, sizes, ids, failed, tried, rotation, cluttered, work)
+        for n in order.tolist():
+            quad = [cands[k] for k in quads[n].tolist()]
             points, rings = coarse[n], None
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
@@ -419,14 +420,6 @@ class Receiver:
         if self.intrinsics is not None:
             ideal = self.intrinsics.undistort_points(points.reshape(-1, 2)).reshape(points.shape)
         return homographies(self.layout.marker_centres_px, ideal)
-
-    def _cell_means(self, gray: np.ndarray, homography: np.ndarray, screen_pts: np.ndarray) -> np.ndarray:
-        """Grey values at screen points, through the homography (and the lens), as float64."""
-        pts = cv2.perspectiveTransform(screen_pts.reshape(-1, 1, 2), homography).reshape(-1, 2)
-        warp = self._warp()
-        if warp is not None:
-            pts = warp(pts)
-        return np.asarray(sample(gray, pts), dtype=np.float64)
 
     def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
         """Settled ring centre lines of the four markers (see :func:`~oisac.link.rings.settle_rings`)."""
@@ -472,25 +465,5 @@ class Receiver:
         tracked: bool,
         budget: list[int],
     ) -> RxResult:
-        t = time.perf_counter()
-        cell_means = self._cell_means(gray, homography, self._sample_screen).reshape(-1, 9).mean(axis=1)
-        contrast = 0.0
-        try:
-            if self.mode is Mode.DEFAULT:
-                got, contrast, reason = self._copies.decode(cell_means, timings, budget)
-                t = time.perf_counter()  # the copies keep their own stage times
-                if got is None:
-                    raise DecodeError(reason)
-                packet = got
-            else:
-                grid = cell_means.reshape(self._fft.n, self._fft.n)
-                contrast = float(grid.max() - grid.min())
-                bits = self._fft.demodulate(grid)
-                timings["demodulate"] = time.perf_counter() - t
-                t = time.perf_counter()
-                packet = decode_paper(bits, self.limits)
-        except DecodeError as err:
-            timings["decode"] = timings.get("decode", 0.0) + time.perf_counter() - t
-            return RxResult("bad_packet", points, None, str(err), timings, tracked, contrast)
-        timings["decode"] = timings.get("decode", 0.0) + time.perf_counter() - t
-        return RxResult("ok", points, packet, "", timings, tracked, contrast)
+        """One screen's packet (see :meth:`~oisac.link.decoding.MatrixDecoder.decode`)."""
+        return self._matrix.decode(gray, points, homography, timings, tracked, budget)

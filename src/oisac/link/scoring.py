@@ -81,11 +81,15 @@ def _one(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """(M, P, 2) images of (P, 2) screen points through (M, 3, 3) homographies."""
-    p = np.concatenate([pts, np.ones((len(pts), 1))], axis=1)  # (P, 3)
-    q = np.matmul(p[None], hom.transpose(0, 2, 1))  # (M, P, 3)
-    w = q[..., 2:3]
+    h = hom.reshape(-1, 9)
+    x, y = pts[:, 0], pts[:, 1]
+    # each coordinate as an (M, 1) x (P,) outer sum: quicker than M small matrix products
+    w = h[:, 6:7] * x + h[:, 7:8] * y + h[:, 8:9]
     w = np.where(np.abs(w) < 1e-12, np.nan, w)
-    return np.asarray(q[..., :2] / w, dtype=np.float64)
+    out = np.empty((len(h), len(pts), 2))
+    out[..., 0] = (h[:, 0:1] * x + h[:, 1:2] * y + h[:, 2:3]) / w
+    out[..., 1] = (h[:, 3:4] * x + h[:, 4:5] * y + h[:, 5:6]) / w
+    return out
 
 
 def _sample_all(gray: np.ndarray, pts: np.ndarray, warp: Warp | None) -> np.ndarray:
