@@ -57,6 +57,7 @@ nav:
   - The follower: follower.md
   - Running on robots: robots.md
   - Experiments against the paper: experiments.md
+  - Sweeps on a cluster: sweeps.md
   - Security: security.md
   - API reference:
       - api/index.md

@@ -198,7 +198,8 @@ def link_bench(
 
     The points run on the sweep engine (``scheduler``: a running Dask cluster's, default
     ``$DASK_SCHEDULER_ADDRESS``; else ``workers`` local processes), each kept in
-    ``out_dir/sweep-store`` as it finishes; ``resume`` loads those instead of measuring them.
+    ``out_dir/sweep-store/link-bench`` as it finishes; ``resume`` loads those instead of measuring
+    them.
 
     Returns:
         0 on success, 130 if interrupted (points finished so far are kept).
@@ -223,7 +224,7 @@ def link_bench(
     json_path = out_dir / "link_bench.json"
     with engine, LazyBar(total=n_points, unit="point", desc="link-bench") as bar:
         print(engine.describe(), file=sys.stderr)
-        store = ResultStore(out_dir / STORE_DIR, resume=resume)
+        store = ResultStore(out_dir / STORE_DIR / "link-bench", resume=resume)
         try:
             points = lb.run_link_bench(
                 frames,
@@ -238,8 +239,9 @@ def link_bench(
             )
         except KeyboardInterrupt:
             bar.close()
+            kept = len(store)
             print(
-                f"interrupted; {len(store)} finished points are kept in {store.directory} "
+                f"interrupted; {kept} finished point{'s' * (kept != 1)} kept in {store.directory} "
                 "(--resume goes on from there)",
                 file=sys.stderr,
             )
@@ -311,7 +313,7 @@ def experiments(
     """Run every scenario for both followers and write the report (the main job).
 
     Every run is a task of the sweep engine (see :func:`link_bench`), kept in
-    ``out_dir/sweep-store``; ``resume`` loads those instead of running them again. ``trials``:
+    ``out_dir/sweep-store/experiments``; ``resume`` loads those instead of running them again. ``trials``:
     Monte Carlo trials per braking level and per scenario and follower.
 
     Returns:
@@ -333,8 +335,9 @@ def experiments(
             metrics = run_experiments(out_dir, quick, engine, progress, trials=trials, resume=resume)
     except KeyboardInterrupt:
         progress.close()
+        store = out_dir / STORE_DIR / "experiments"
         print(
-            f"interrupted; finished runs are kept in {out_dir / STORE_DIR} and finished stages in "
+            f"interrupted; finished runs are kept in {store} and finished stages in "
             f"{out_dir / 'metrics.json'} (--resume goes on from there)",
             file=sys.stderr,
         )

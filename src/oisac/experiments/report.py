@@ -2,7 +2,7 @@
 
 Writes into the output folder: ``report.md``, ``metrics.json`` (rewritten after each stage, so
 an interrupted run keeps what it finished), PNG plots, per-run CSV logs, the link tables, and
-``sweep-store/``: every finished run, from which ``--resume`` goes on.
+``sweep-store/experiments/``: every finished run, from which ``--resume`` goes on.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def run_experiments(
 ) -> dict[str, Any]:
     """Run every experiment and write the report; returns the metrics.
 
-    Every run is a task of the sweep engine, kept in ``out/sweep-store`` as it finishes.
+    Every run is a task of the sweep engine, kept in ``out/sweep-store/experiments`` as it finishes.
 
     Args:
         out: Output folder (created).
@@ -79,7 +79,7 @@ def run_experiments(
         resume: Load the runs an interrupted pass into ``out`` finished instead of running them.
     """
     with engine_for(workers) as engine:
-        store = ResultStore(out / STORE_DIR, resume=resume)
+        store = ResultStore(out / STORE_DIR / "experiments", resume=resume)
         return _run_experiments(out, quick, engine, store, progress, trials)
 
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from oisac.errors import InputError
+from oisac.errors import InputError, OisacError
 from oisac.experiments.sweep_store import ResultStore
 
 __all__ = [
@@ -159,6 +159,26 @@ def _quiet_dask() -> Iterator[None]:
             lg.setLevel(level)
 
 
+@contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """SIGINT ignored while the local workers are spawned, so that they inherit that.
+
+    Ctrl-C in a terminal goes to every process of the job: the workers would each die with a
+    traceback while this process stops them in order (it keeps what finished, then closes).
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 class Sweep:
     """Runs the tasks of sweeps: in this process, on a local Dask cluster, or on a running one.
 
@@ -265,7 +285,8 @@ class Sweep:
         from distributed import Client, LocalCluster
 
         # one task a worker at a time: the costliest tasks start first and none waits behind another
-        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        config = {"distributed.scheduler.worker-saturation": 1.0}
+        with dask.config.set(config), _workers_ignore_ctrl_c():
             self._cluster = LocalCluster(  # type: ignore[no-untyped-call]
                 n_workers=self.workers,
                 threads_per_worker=1,
@@ -372,26 +393,26 @@ class Sweep:
         return results
 
     def _run_dask(self, todo: Sequence[Task], finish: Callable[[str, Any, bool], None]) -> None:
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
 
         order = sorted(range(len(todo)), key=lambda i: -todo[i].cost)  # stable: ties keep their order
         token = uuid.uuid4().hex[:8]
         futures: dict[Any, Task] = {}
-        for rank, i in enumerate(order):
-            task = todo[i]
-            digest = hashlib.sha256(task.key.encode()).hexdigest()[:12]
-            fut = self._client.submit(
-                _call,
-                task.fn,
-                task.args,
-                dict(task.kwargs),
-                key=f"{task.fn.__name__}-{digest}-{token}",
-                pure=False,
-                retries=self.retries,
-                priority=len(order) - rank,
-            )
-            futures[fut] = task
         try:
+            for rank, i in enumerate(order):
+                task = todo[i]
+                digest = hashlib.sha256(task.key.encode()).hexdigest()[:12]
+                fut = self._client.submit(
+                    _call,
+                    task.fn,
+                    task.args,
+                    dict(task.kwargs),
+                    key=f"{task.fn.__name__}-{digest}-{token}",
+                    pure=False,
+                    retries=self.retries,
+                    priority=len(order) - rank,
+                )
+                futures[fut] = task
             done = as_completed(  # type: ignore[no-untyped-call]
                 list(futures), with_results=True, loop=self._client.loop
             )
@@ -400,6 +421,8 @@ class Sweep:
                 finish(task.key, value, True)
                 self.computed += 1
                 fut.release()
+        except KilledWorker as err:
+            raise OisacError(f"a task killed every worker that ran it (out of memory?): {err}") from None
         finally:
             if futures:  # interrupted, or a task failed: nothing more runs for this sweep
                 with suppress(OSError, RuntimeError, TimeoutError):

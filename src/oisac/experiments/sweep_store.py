@@ -40,7 +40,7 @@ class ResultStore:
         resume: Keep the records found there; otherwise they are removed first.
     """
 
-    def __init__(self, directory: Path, resume: bool = False) -> None:
+    def __init__(self, directory: str | os.PathLike[str], resume: bool = False) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         if not resume:
