@@ -32,12 +32,15 @@ P = DEFAULT_PARAMS
 PASSES = 2  # the cold search's block sizes
 # frames within which the leader is acquired: a wall of larger look-alikes is searched a disc
 # at a time (about 0.8 s at 30 fps measured); nests and posters are passed at once or in turn
-WITHIN = {"tiled": 45, "nested": 2, "posters": 4}
+# at a fresh start; a leader among a wall of smaller screens sharing markers is found at once
+WITHIN = {"tiled": 45, "nested": 2, "posters": 4, "wall": 2}
 
 
 def _background(name: str) -> np.ndarray:
     if name == "tiled":
         return crafted.tiled_screens()
+    if name == "wall":
+        return crafted.shared_marker_wall(np.random.default_rng(5))
     if name == "nested":
         return crafted.nested_squares()
     return crafted.posters(np.random.default_rng(2))
@@ -53,14 +56,17 @@ def _check_bounded(r: RxResult, keyed: bool) -> None:
     assert c.get("duplicate_checks", 0) == c.get("screens", 0)  # one sort, no pairs of screens
     assert c.get("quads", 0) <= passes * P.max_stripe_checks
     assert c.get("refines", 0) <= passes * P.max_quads
+    assert c.get("data_checks", 0) <= passes * P.max_data_checks
     assert c.get("decoded", 0) <= P.max_screens
     assert c["copy_decodes"] <= (P.max_keyed_decodes if keyed else P.max_decodes)
     if c.get("cluttered"):
         assert c["copy_decodes"] <= P.max_decodes_cluttered
+        # a cluttered pass scores few data areas (a tracking window's pass is not cluttered)
+        assert c.get("data_checks", 0) <= 2 * P.max_data_checks_cluttered
 
 
 @pytest.mark.parametrize("keyed", [False, True])
-@pytest.mark.parametrize("name", ["tiled", "nested", "posters"])
+@pytest.mark.parametrize("name", ["tiled", "nested", "posters", "wall"])
 def test_the_leader_is_found_among_crafted_clutter(name, keyed):
     background = _background(name)
     tx = FrameRenderer(key=KEY, counter=20) if keyed else FrameRenderer()
