@@ -1,5 +1,7 @@
 """A column of robots (issue 11): one world loop for N followers, each seeing only the one ahead."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -62,3 +64,28 @@ def test_a_camera_fault_hits_only_the_follower_it_is_given_to():
 def test_a_column_needs_one_to_sixteen_followers(bad):
     with pytest.raises(InputError, match="followers"):
         simulate_column(braking_scenario(0.3), bad)
+
+
+def test_oisac_run_column_writes_the_summary_with_every_follower(tmp_path, capsys):
+    from oisac.cli.main import main
+
+    assert main(["run", "column3", "--out", str(tmp_path), "--seed", "5"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads((tmp_path / "column3_leader.json").read_text())
+    assert printed == saved
+    assert saved["design"] == "leader" and saved["robots"] == 3 and saved["seed"] == 5
+    rows = saved["followers"]
+    assert [r["index"] for r in rows] == [1, 2]
+    for r in rows:
+        assert {"eps_x_max_abs", "eps_y_max_abs", "braking_m", "min_gap_m"} <= set(r)
+        assert r["min_gap_m"] > COLLISION_RADIUS and 0.0 <= r["braking_m"] < 0.3
+    assert saved["string_ratio_max"] == pytest.approx(rows[1]["peak_m"] / rows[0]["peak_m"])
+
+
+@pytest.mark.parametrize("name", ["column2", "column7", "column"])
+def test_oisac_run_refuses_a_column_it_cannot_build(tmp_path, capsys, name):
+    from oisac.cli.main import main
+
+    assert main(["run", name, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("column3 to column6" in err or "no scenario" in err)

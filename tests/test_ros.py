@@ -318,6 +318,45 @@ def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_pat
     assert abs(error_x) < 0.12, status
 
 
+def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace(tmp_path):
+    from oisac.cli.tools import ros_environment
+
+    short = tmp_path / "column.toml"
+    short.write_text(
+        'name = "column"\nduration = 8.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 8.0\nv = 0.1\n'
+        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
+        encoding="utf-8",
+    )
+    env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
+    nodes = subprocess.run(
+        ["roslaunch", "--nodes", "oisac", "sim_column.launch", "robots:=3"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert sorted(nodes.stdout.split()) == [
+        "/leader_screen",
+        "/robot1/follower",
+        "/robot1/leader_screen",
+        "/robot2/follower",
+        "/robot2/leader_screen",
+        "/sim_pair",
+    ], nodes.stderr
+    launch = ["roslaunch", "oisac", "sim_column.launch", "robots:=3", f"scenario:={short}"]
+    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=180)
+    text = out.stdout + out.stderr
+    assert "the scenario ended at 8 s" in text, text[-3000:]
+    status = [line for line in text.splitlines() if "sim_pair: t " in line]
+    assert status, text[-3000:]
+    last = status[-1]
+    # both followers, each on the screen of the robot ahead, from 0.15 m of error towards 0 (truth)
+    for robot in ("robot1", "robot2"):
+        part = last.split(f"{robot} error x ")[1]
+        error_x, gap = float(part.split()[0]), float(part.split("gap ")[1].split()[0])
+        assert abs(error_x) < 0.1 and gap > 0.5, last
+
+
 def test_launch_files_resolve_with_the_shipped_package(ros_env):
     from oisac.cli.tools import ros_environment
 

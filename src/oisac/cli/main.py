@@ -29,7 +29,7 @@ from oisac.cli.checks import (
     read_image,
     regular_file,
 )
-from oisac.cli.run import run, tune_ekf
+from oisac.cli.run import COLUMN_NAME, run, run_column, tune_ekf
 from oisac.cli.tools import keygen, ros_sim
 from oisac.errors import OisacError
 from oisac.files import one_line
@@ -538,8 +538,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "scenario",
-        help="a scenario TOML file, a built-in name (circle, braking, u_shape, ...) or braking_v<v> "
-        "(the experiments' braking trial at v m/s, starting in formation)",
+        help="a scenario TOML file, a built-in name (circle, braking, u_shape, ...), braking_v<v> "
+        "(the experiments' braking trial at v m/s, starting in formation) or column<N> (N = 3..6 robots "
+        "braking from 0.3 m/s in a column; writes column<N>_<design>.json)",
     )
     r.add_argument(
         "--follower",
@@ -556,6 +557,12 @@ def _parser() -> argparse.ArgumentParser:
         help="physical model (default turtlebot2)",
     )
     r.add_argument("--video", type=Path, help="MP4 of the follower's camera with detections")
+    r.add_argument(
+        "--column-design",
+        choices=["leader", "predecessor"],
+        default="leader",
+        help="for column<N>: screens relay the leader's speed too (leader, default) or not (predecessor)",
+    )
     return p
 
 
@@ -595,6 +602,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "ros-sim":
             return ros_sim(args.scenario, args.follower, speed=args.speed)
         if args.command == "run":
+            if COLUMN_NAME.fullmatch(args.scenario):
+                return run_column(args.scenario, args.out, args.seed, args.column_design)
             return run(args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot)
         if args.command == "tune-ekf":
             return tune_ekf(args.out, args.workers)

@@ -16,9 +16,47 @@ from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, output_fi
 from oisac.errors import InputError, OisacError
 from oisac.link.receiver import RxResult
 
-__all__ = ["resolve_scenario", "run", "run_summary", "tune_ekf"]
+__all__ = ["resolve_scenario", "run", "run_column", "run_summary", "tune_ekf"]
 
 _FILE_STEM = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+COLUMN_NAME = re.compile(r"column(\d+)")  # ``oisac run column5``: a braking column of 5 robots
+
+
+def run_column(
+    name: str, out_dir: Path, seed: int | None = None, design: str = "leader", out: TextIO | None = None
+) -> int:
+    """``oisac run column<N>``: a column of N robots (3 to 6) braking from 0.3 m/s.
+
+    Writes ``<name>_<design>.json``: per follower (``followers``: ``index``, ``eps_x_max_abs``,
+    ``eps_y_max_abs``, ``peak_m``, ``rms_m``, ``braking_m``, ``min_gap_m``), the string-stability
+    ratios and ``string_ratio_max`` (ground truth; see :mod:`oisac.experiments.column`), and
+    prints it as one line of JSON.
+    """
+    out = out or sys.stdout
+    from oisac.experiments.column import DESIGNS, column_braking
+    from oisac.experiments.report import json_ready
+
+    match = COLUMN_NAME.fullmatch(name)
+    robots = int(match.group(1)) if match else -1
+    if not 3 <= robots <= 6:
+        raise InputError(f"a column is column3 to column6 (robots, the leader included), got {name!r}")
+    if design not in DESIGNS:
+        raise InputError(f"--column-design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    if seed is not None:
+        check_int(seed, "--seed", 0, MAX_SEED)
+    output_dir(out_dir)
+    try:
+        info = dict(json_ready(column_braking(robots, design, 1001 if seed is None else seed)))
+    except KeyboardInterrupt:
+        print("interrupted; a column run keeps nothing until it ends", file=sys.stderr)
+        return 130
+    path = out_dir / f"{name}_{design}.json"
+    try:
+        path.write_text(json.dumps(info, indent=1, allow_nan=False))
+    except OSError as err:
+        raise OisacError(f"cannot write {path}: {err.strerror or err}") from None
+    print(json.dumps(info, allow_nan=False), file=out)
+    return 0
 
 
 def resolve_scenario(name: str) -> Any:

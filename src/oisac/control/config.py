@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from oisac.control.column import ColumnParams
 from oisac.control.freshness import FreshnessParams
 from oisac.control.law import Gains, VelocityLimits
 from oisac.errors import InputError
@@ -60,6 +61,9 @@ class FollowerConfig:
             numbers and counters advance.
         track: Error budget of the cross-checks.
         freshness: Clock, stamp and sequence-number rules.
+        column: The column design (:mod:`oisac.control.column`): whether this follower's
+            screen relays the column leader's speed behind it, and uses the relays of the robot
+            ahead (default: predecessor-only, no relays).
     """
 
     kind: str = "oisac"
@@ -84,6 +88,7 @@ class FollowerConfig:
     leader_rate: float = 20.0
     track: TrackParams = field(default_factory=TrackParams)
     freshness: FreshnessParams = field(default_factory=FreshnessParams)
+    column: ColumnParams = field(default_factory=ColumnParams)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -94,6 +99,8 @@ class FollowerConfig:
             raise InputError(
                 f"FollowerConfig.link_mode must be one of {', '.join(LINK_MODES)}, got {self.link_mode!r}"
             )
+        if self.column.relays and self.link_mode != "default":
+            raise InputError("FollowerConfig.column relays need the default link mode")
         if self.predict and self.link_mode != "default":
             raise InputError("FollowerConfig.predict needs the default link mode (the acceleration state)")
         numbers = ("period", "hold_time", "packet_hold_time", "link_latency", "actuation_delay")

@@ -34,6 +34,7 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
+from oisac.control.column import ColumnLink
 from oisac.control.config import FollowerConfig
 from oisac.control.ekf_runner import EkfRunner
 from oisac.control.freshness import PacketFreshness, StepClock
@@ -46,6 +47,7 @@ from oisac.core.kinematics import wrap_angle
 from oisac.estimation.leader import LeaderEkf
 from oisac.estimation.track import OwnPath, compose
 from oisac.link.layout import ScreenLayout
+from oisac.link.packet import Relay
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
@@ -111,6 +113,7 @@ class Follower:
             if config.safety
             else None
         )
+        self._column = ColumnLink(config.column, config.link_latency, lim.dv_max)
         self._clock = StepClock(config.freshness)
         self._packets = PacketFreshness(replace(config.freshness, counter_rate=config.leader_rate))
         self._coast: tuple[float, np.ndarray] | None = None  # (since, command) of a moving start
@@ -149,6 +152,8 @@ class Follower:
             return  # an older exposure arriving late changes nothing
         selected = self._select(t, result)
         self._newest = (t, selected, arrival)
+        if selected is not None and selected.packet is not None:
+            self._column.heard(t, selected.packet)  # what it relays comes from every frame, at once
         if self._ekf is not None and selected is not None:
             self._ekf.add(t, selected.pose)  # the EKF updates on every frame
 
@@ -198,12 +203,20 @@ class Follower:
         )
         return out
 
+    def relay(self, t: float) -> Relay | None:
+        """What this follower's screen relays of the column's leader at time ``t`` (s), or None.
+
+        None also in the predecessor-only design (:attr:`FollowerConfig.column`).
+        """
+        return self._column.known(t) if self.config.column.relays else None
+
     def _clock_fault(self) -> np.ndarray:
         """The control clock is not usable: drop everything timed by it and brake."""
         self._newest, self._coast = None, None
         self._last_seen = self._last_packet = -math.inf
         self._packets.reset()
         self._sources.reset()
+        self._column.reset()
         if self._ekf is not None:
             self._ekf.reset()
         self.u_rx, self.fresh, self.target = None, False, np.zeros(2)
@@ -253,6 +266,9 @@ class Follower:
                 self.u_hat = self._gate.step(np.clip(self._ekf.ekf.leader_velocity, -lim, lim))
         else:
             self.u_hat = self._corroborated(self._gate.step(self.u_rx), seen)
+            v_lead = self._column.leader_speed(t, cfg.actuation_delay)
+            if v_lead is not None and self.u_hat[0] > 0:  # the leader's braking, relayed, caps the speed
+                self.u_hat = np.array([min(float(self.u_hat[0]), max(v_lead, 0.0)), self.u_hat[1]])
         self.target = self._target(t, s_bar, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
@@ -268,7 +284,8 @@ class Follower:
         self._last_seen = t
         self.fresh = True
         packet = got.packet
-        if packet is None or not (math.isfinite(packet.v) and math.isfinite(packet.omega)):
+        relayed = packet is not None and packet.relay is not None
+        if packet is None or not (relayed or (math.isfinite(packet.v) and math.isfinite(packet.omega))):
             return
         if cfg.crosscheck:
             # agreement counts only from a source that is trusted (a distrusted one may agree
@@ -279,6 +296,8 @@ class Follower:
         elif packet.seq is not None and packet.seq == self._last_seq:
             return  # the same frame again: nothing new from the leader
         self._last_seq = packet.seq
+        if relayed:
+            return  # the column's leader, not the robot ahead (taken in observe): no velocity of its own
         self._last_packet = t
         u = np.array([packet.v, packet.omega])
         if cfg.predict:

@@ -160,7 +160,7 @@ class SourceMonitor:
         cand, pose_o = cands[chosen], in_o[chosen]
         self.track.add(stamp, pose_o, cand.pose, cand.counter)
         packet = cand.packet
-        if packet is not None and math.isfinite(packet.v) and math.isfinite(packet.omega):
+        if packet is not None:
             self._claim(stamp, packet)
         self._judge_motion(stamp)
         self.counts["accepted"] += 1
@@ -206,7 +206,13 @@ class SourceMonitor:
         return None
 
     def _claim(self, stamp: float, packet: Packet) -> None:
-        """The velocity a packet in a frame exposed at ``stamp`` claims, from when it takes effect."""
+        """The velocity a packet in a frame exposed at ``stamp`` claims, from when it takes effect.
+
+        A relay packet (the column leader's speed, :mod:`oisac.control.column`) claims nothing
+        of the screen's own motion.
+        """
+        if packet.relay is not None or not (math.isfinite(packet.v) and math.isfinite(packet.omega)):
+            return
         valid_from = stamp - self.link_latency + self.params.base_lag
         self.track.claim(valid_from, np.array([packet.v, packet.omega]), any(packet.accel))
 

@@ -1,7 +1,10 @@
-"""A column of robots: string stability of the predecessor-only design (issue 11).
+"""A column of robots: string stability of its two designs (issue 11).
 
 Each follower sees only the robot ahead and shows the robot behind its own velocity command
-(:func:`oisac.sim.runner.simulate_column`). Per follower, from ground truth: its peak and RMS
+(:func:`oisac.sim.runner.simulate_column`): the *predecessor-only* design. In the
+*predecessor-plus-leader* design its screen also relays, every fourth frame and at once when it
+changes, the column leader's speed and acceleration state with their age
+(:mod:`oisac.control.column`). Per follower, from ground truth: its peak and RMS
 formation error to the robot ahead, its braking distance, its closest approach; for the column,
 the string-stability ratio (peak error of follower i+1 over that of follower i; above 1, errors
 grow down the column).
@@ -21,13 +24,19 @@ from typing import Any
 
 import numpy as np
 
+from oisac.control.column import ColumnParams
+from oisac.errors import InputError
 from oisac.experiments.formation import braking_distance, braking_scenario
 from oisac.sim.runner import RunLog, simulate_column
 from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
 
-__all__ = ["COLUMNS", "ColumnCase", "column_summary", "run_case"]
+__all__ = ["COLUMNS", "DESIGNS", "ColumnCase", "column_braking", "column_summary", "run_case"]
 
 SETTLE_S = 2.0  # s, the start-up transient left out of the peak errors
+DESIGNS = {
+    "predecessor": ColumnParams(),  # each screen shows its robot's own velocity only
+    "leader": ColumnParams(relay_every=4),  # and relays the leader's speed (5 Hz, and on change)
+}
 
 
 @dataclass(frozen=True)
@@ -66,13 +75,41 @@ COLUMNS: tuple[ColumnCase, ...] = (
 )
 
 
-def run_case(case: ColumnCase, seed: int = 1001) -> list[RunLog]:
-    """Run one column experiment (the oisac follower on every robot)."""
+def _design(name: str) -> ColumnParams:
+    if name not in DESIGNS:
+        raise InputError(f"column design must be one of {', '.join(DESIGNS)}, got {name!r}")
+    return DESIGNS[name]
+
+
+def run_case(case: ColumnCase, seed: int = 1001, design: str = "predecessor") -> list[RunLog]:
+    """Run one column experiment (the oisac follower on every robot) in ``design`` (see DESIGNS)."""
+    column = _design(design)
     faults: dict[int, tuple[Fault, ...]] | None = None
     if case.blind is not None:
         hop, start, duration = case.blind
         faults = {hop: (Fault("dropout", start, duration),)}
-    return simulate_column(case.scenario, case.followers, seed=seed, faults_at=faults)
+    return simulate_column(case.scenario, case.followers, seed=seed, faults_at=faults, column=column)
+
+
+def column_braking(
+    robots: int, design: str = "leader", seed: int = 1001, speed: float = 0.3
+) -> dict[str, Any]:
+    """A column of ``robots`` (3 to 6, the leader included) braking from ``speed`` m/s: its summary.
+
+    The summary is :func:`column_summary`'s, with the design, robots, seed and speed, and JSON
+    ready (None for what was not measured).
+
+    Raises:
+        InputError: ``robots`` outside 3..6, or an unknown design.
+    """
+    if isinstance(robots, bool) or not isinstance(robots, int) or not 3 <= robots <= 6:
+        raise InputError(f"a column has 3 to 6 robots, got {robots!r}")
+    case = ColumnCase(
+        f"braking from {speed} m/s, {robots} robots", braking_scenario(speed), robots - 1, braking=True
+    )
+    out = column_summary(case, run_case(case, seed, design))
+    out.update(design=design, robots=robots, seed=seed, speed_mps=speed)
+    return out
 
 
 def column_summary(case: ColumnCase, logs: list[RunLog]) -> dict[str, Any]:
@@ -107,11 +144,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run every column case and print the tables."""
     parser = argparse.ArgumentParser(prog="python -m oisac.experiments.column", description=__doc__)
     parser.add_argument("--seed", type=int, default=1001, help="trial seed (default 1001)")
+    parser.add_argument(
+        "--design", choices=sorted(DESIGNS), action="append", help="column design (default: both, in turn)"
+    )
     args = parser.parse_args(argv)
-    for case in COLUMNS:
-        out = column_summary(case, run_case(case, args.seed))
+    for case, design in itertools.product(COLUMNS, args.design or list(DESIGNS)):
+        out = column_summary(case, run_case(case, args.seed, design))
         worst, closest = out["string_ratio_max"], out["min_gap_m"]
-        print(f"\n{case.name}: string ratio max {worst:.2f}, closest {closest:.3f} m\n")
+        print(f"\n{case.name}, {design}: string ratio max {worst:.2f}, closest {closest:.3f} m\n")
         print("| follower | peak error (m) | RMS (m) | braking (m) | closest (m) | ratio to the one ahead |")
         print("|---|---|---|---|---|---|")
         for k, r in enumerate(out["followers"]):

@@ -155,6 +155,25 @@ class LinkKey:
         """The key from ``path`` if given, else from $OISAC_KEY, else None (no authentication)."""
         return cls.from_file(path) if path else cls.from_env()
 
+    def for_link(self, hop: int) -> LinkKey:
+        """The key of link ``hop`` of a column: the screen of robot ``hop - 1`` to robot ``hop``.
+
+        One fleet key is provisioned on every robot; each link of the column authenticates with
+        its own key derived from it (HMAC-SHA256 over the link's number; link 1, the leader's,
+        uses the fleet key itself, so that a pair is unchanged). A follower then accepts only the
+        screen of the robot right ahead: another robot's screen, seen past it in a curve, never
+        authenticates as its predecessor's.
+
+        Raises:
+            InputError: ``hop`` is not a positive integer.
+        """
+        if isinstance(hop, bool) or not isinstance(hop, int) or hop < 1:
+            raise InputError(f"a link number is a positive integer, got {hop!r}")
+        if hop == 1:
+            return self
+        label = b"oisac-column-link" + hop.to_bytes(4, "big")
+        return LinkKey(hmac.new(self.secret, label, hashlib.sha256).digest())
+
     def tag(self, payload: bytes, counter: int) -> bytes:
         """The truncated MAC over a payload and its full counter."""
         msg = _DOMAIN + payload + counter.to_bytes(8, "big")

@@ -1,7 +1,10 @@
 """Channel coding: packets to the bits a frame carries, and back.
 
-Default mode: a 40-bit payload ``[version:2][auth:1][reserved:1][seq:12][v:10][omega:10]
-[a_v:2][a_omega:2]`` (the leader's acceleration states, two's complement -1/0/+1), a 24-bit
+Default mode: a 40-bit payload ``[version:2][auth:1][relay:1][seq:12][v:10][omega:10]
+[a_v:2][a_omega:2]`` (the leader's acceleration states, two's complement -1/0/+1), or, with the
+relay flag set, a follower's relay of the column's leader
+``[version:2][auth:1][relay:1][seq:12][v:10][a_v:2][age:7][hops:3][reserved:2]`` (age in
+:data:`~oisac.link.packet.RELAY_AGE_STEP` units, rounded up), then a 24-bit
 check (CRC-24 now; the field a truncated MAC will fill when a key is configured),
 Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is rejected unless it
 happens to pass both the Reed-Solomon decoder and the CRC.
@@ -12,6 +15,7 @@ bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is reje
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -20,7 +24,17 @@ import reedsolo
 from oisac.errors import DecodeError, InputError
 from oisac.link.auth import FreshnessVerifier, LinkKey
 from oisac.link.crc import crc24
-from oisac.link.packet import SEQ_BITS, SEQ_MODULUS, Packet, VelocityLimits, dequantise, quantise
+from oisac.link.packet import (
+    RELAY_AGE_STEP,
+    RELAY_HOPS_MAX,
+    SEQ_BITS,
+    SEQ_MODULUS,
+    Packet,
+    Relay,
+    VelocityLimits,
+    dequantise,
+    quantise,
+)
 
 __all__ = [
     "DEFAULT_CODED_BITS",
@@ -42,13 +56,33 @@ _PARITY_BYTES = 4
 _INFO_BYTES = _PAYLOAD_BYTES + _CHECK_BYTES
 DEFAULT_CODED_BYTES = _INFO_BYTES + _PARITY_BYTES
 DEFAULT_CODED_BITS = DEFAULT_CODED_BYTES * 8
+_AGE_BITS, _HOP_BITS = 7, 3
 _REPEATS = (5, 5, 5, 5, 3, 3, 3, 3)  # per bit of an 8-bit level, high bit first
 PAPER_CODED_BITS = 2 * sum(_REPEATS)
 
 _RS = reedsolo.RSCodec(_PARITY_BYTES, nsize=DEFAULT_CODED_BYTES)
 
 
+def _accel_code(state: int) -> int:
+    return state & 0b11  # two's complement in two bits: -1 -> 0b11
+
+
+def _relay_payload(packet: Packet, relay: Relay, limits: VelocityLimits, authenticated: bool) -> bytes:
+    age = min(math.ceil(relay.age / RELAY_AGE_STEP - 1e-9), (1 << _AGE_BITS) - 1)  # rounded up, never fresher
+    word = _VERSION
+    word = (word << 2) | (0b10 if authenticated else 0) | 0b01
+    word = (word << SEQ_BITS) | int(packet.seq or 0)
+    word = (word << DEFAULT_VALUE_BITS) | quantise(relay.v, limits.v_max, DEFAULT_VALUE_BITS)
+    word = (word << 2) | _accel_code(relay.accel)
+    word = (word << _AGE_BITS) | max(age, 0)
+    word = (word << _HOP_BITS) | min(relay.hops, RELAY_HOPS_MAX)
+    word <<= 2  # reserved
+    return word.to_bytes(_PAYLOAD_BYTES, "big")
+
+
 def _payload(packet: Packet, limits: VelocityLimits, authenticated: bool = False) -> bytes:
+    if packet.relay is not None:
+        return _relay_payload(packet, packet.relay, limits, authenticated)
     qv = quantise(packet.v, limits.v_max, DEFAULT_VALUE_BITS)
     qw = quantise(packet.omega, limits.omega_max, DEFAULT_VALUE_BITS)
     seq = int(packet.seq or 0)
@@ -57,8 +91,8 @@ def _payload(packet: Packet, limits: VelocityLimits, authenticated: bool = False
     word = (word << SEQ_BITS) | seq
     word = (word << DEFAULT_VALUE_BITS) | qv
     word = (word << DEFAULT_VALUE_BITS) | qw
-    word = (word << 2) | (packet.accel[0] & 0b11)
-    word = (word << 2) | (packet.accel[1] & 0b11)
+    word = (word << 2) | _accel_code(packet.accel[0])
+    word = (word << 2) | _accel_code(packet.accel[1])
     return word.to_bytes(_PAYLOAD_BYTES, "big")
 
 
@@ -146,27 +180,48 @@ def decode_default(
     raise DecodeError(reason)
 
 
+def _state(code: int) -> int:
+    if code == 0b10:
+        raise DecodeError("invalid acceleration state")
+    return -1 if code == 0b11 else code
+
+
+def _parse_relay(word: int, limits: VelocityLimits) -> Packet:
+    """A relay payload's fields below the header (``word`` without version and flags)."""
+    if word & 0b11:
+        raise DecodeError("reserved bits set")
+    word >>= 2
+    hops = word & ((1 << _HOP_BITS) - 1)
+    word >>= _HOP_BITS
+    age = (word & ((1 << _AGE_BITS) - 1)) * RELAY_AGE_STEP
+    word >>= _AGE_BITS
+    accel = _state(word & 0b11)
+    word >>= 2
+    qv = word & ((1 << DEFAULT_VALUE_BITS) - 1)
+    seq = word >> DEFAULT_VALUE_BITS
+    if hops == 0:
+        raise DecodeError("relay with no hop")
+    relay = Relay(dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS), accel, age, hops)
+    return Packet.relayed(relay, seq)
+
+
 def _parse(payload: bytes, limits: VelocityLimits) -> Packet:
     word = int.from_bytes(payload, "big")
+    flags = (word >> (_PAYLOAD_BYTES * 8 - 4)) & 0b11
+    version = word >> (_PAYLOAD_BYTES * 8 - 2)
+    if version != _VERSION:
+        raise DecodeError(f"unknown packet version {version}")
+    if flags & 0b01:
+        return _parse_relay(word & ((1 << (_PAYLOAD_BYTES * 8 - 4)) - 1), limits)
     accel = []
     for shift in (2, 0):
-        code = (word >> shift) & 0b11
-        if code == 0b10:
-            raise DecodeError("invalid acceleration state")
-        accel.append(-1 if code == 0b11 else code)
+        accel.append(_state((word >> shift) & 0b11))
     word >>= 4
     qw = word & ((1 << DEFAULT_VALUE_BITS) - 1)
     word >>= DEFAULT_VALUE_BITS
     qv = word & ((1 << DEFAULT_VALUE_BITS) - 1)
     word >>= DEFAULT_VALUE_BITS
     seq = word & ((1 << SEQ_BITS) - 1)
-    word >>= SEQ_BITS
-    flags = word & 0b11
-    version = word >> 2
-    if version != _VERSION:
-        raise DecodeError(f"unknown packet version {version}")
-    if flags & 0b01:
-        raise DecodeError("reserved bits set")
     return Packet(
         v=dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS),
         omega=dequantise(qw, limits.omega_max, DEFAULT_VALUE_BITS),

@@ -222,7 +222,8 @@ class ScreenLayout:
         clear = self._clearance(horizontal)
         edges = np.linspace(clear, length_px - clear, count + 1)
         gap = clear - 0.5 * (self.module_x_px if horizontal else self.module_y_px)
-        return np.concatenate([[gap], (edges[:-1] + edges[1:]) / 2, [length_px - gap]]) / length_px
+        fractions = np.concatenate([[gap], (edges[:-1] + edges[1:]) / 2, [length_px - gap]]) / length_px
+        return np.asarray(fractions, dtype=np.float64)
 
     def edge_template(self, horizontal: bool) -> tuple[np.ndarray, np.ndarray]:
         """What a line from one marker's centre to its neighbour's crosses, and where.

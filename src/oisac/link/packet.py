@@ -13,7 +13,17 @@ from enum import StrEnum
 
 from oisac.errors import InputError
 
-__all__ = ["Mode", "Packet", "VelocityLimits", "dequantise", "quantise"]
+__all__ = [
+    "RELAY_AGE_MAX",
+    "RELAY_AGE_STEP",
+    "RELAY_HOPS_MAX",
+    "Mode",
+    "Packet",
+    "Relay",
+    "VelocityLimits",
+    "dequantise",
+    "quantise",
+]
 
 
 class Mode(StrEnum):
@@ -55,6 +65,48 @@ class VelocityLimits:
                 raise InputError(f"VelocityLimits.{name} must be a positive number, got {value!r}")
 
 
+RELAY_AGE_STEP = 0.02  # s, the unit of a relayed value's age on the wire
+RELAY_AGE_MAX = 127 * RELAY_AGE_STEP  # s, the largest age the wire holds (2.54 s: "this old or older")
+RELAY_HOPS_MAX = 7  # hops the wire counts (more are sent as 7)
+
+
+@dataclass(frozen=True)
+class Relay:
+    """The column leader's speed as a follower relays it to the robot behind (default mode).
+
+    A follower's screen shows, on some of its frames, what it has learnt of the column's leader
+    instead of its own velocity. Only the leader's speed travels: its yaw rate matters to a
+    follower only once it reaches the place where the leader turned, which the robot ahead shows.
+
+    Attributes:
+        v: The leader's linear velocity when it was seen, m/s.
+        accel: The leader's acceleration state then, -1, 0 or +1 (linear only).
+        age: Seconds from the leader showing ``v`` to this screen showing it, at least. Each hop
+            adds its own delay and rounds up, so a relayed value is never fresher than what was
+            seen; the wire holds up to :data:`RELAY_AGE_MAX`.
+        hops: Screens the value has crossed: 1 when the first follower shows it (it saw the
+            leader itself); at most :data:`RELAY_HOPS_MAX` on the wire.
+    """
+
+    v: float
+    accel: int
+    age: float
+    hops: int = 1
+
+    def check(self, limits: VelocityLimits) -> None:
+        """Raise InputError unless the relay can be sent within ``limits``."""
+        if not (isinstance(self.v, int | float) and math.isfinite(self.v)) or abs(self.v) > limits.v_max * (
+            1 + 1e-9
+        ):
+            raise InputError(f"relay v={self.v!r} is outside [-{limits.v_max}, {limits.v_max}]")
+        if self.accel not in (-1, 0, 1):
+            raise InputError(f"relay accel must be -1, 0 or 1, got {self.accel!r}")
+        if not (isinstance(self.age, int | float) and math.isfinite(self.age) and self.age >= 0):
+            raise InputError(f"relay age must be a non-negative number of seconds, got {self.age!r}")
+        if not isinstance(self.hops, int) or isinstance(self.hops, bool) or self.hops < 1:
+            raise InputError(f"relay hops must be a positive integer, got {self.hops!r}")
+
+
 @dataclass(frozen=True)
 class Packet:
     """One decoded (or to-be-sent) packet.
@@ -66,15 +118,30 @@ class Packet:
         accel: The leader's acceleration state ``(a_v, a_omega)``, each -1 (braking or turning
             down at its limit), 0 (steady) or +1 (default mode only; paper mode sends none),
             so that the follower can extrapolate the velocity over the link's known delay.
+        relay: A relay packet (default mode only): what the robot showing it knows of the
+            column's leader, and nothing of its own motion; ``v`` and ``omega`` are then NaN and
+            ``accel`` is ``(0, 0)``. None for a packet of the robot's own velocity.
     """
 
     v: float
     omega: float
     seq: int | None = None
     accel: tuple[int, int] = (0, 0)
+    relay: Relay | None = None
+
+    @classmethod
+    def relayed(cls, relay: Relay, seq: int | None = None) -> Packet:
+        """A relay packet carrying ``relay`` (no velocity of the robot's own)."""
+        return cls(v=math.nan, omega=math.nan, seq=seq, relay=relay)
 
     def check(self, limits: VelocityLimits, mode: Mode) -> None:
         """Raise InputError unless the packet can be sent in ``mode`` within ``limits``."""
+        if self.relay is not None:
+            if mode is not Mode.DEFAULT:
+                raise InputError("relay packets need the default mode")
+            self.relay.check(limits)
+            self._check_seq()
+            return
         for name, value, vmax in (
             ("v", self.v, limits.v_max),
             ("omega", self.omega, limits.omega_max),
@@ -84,20 +151,29 @@ class Packet:
             if abs(value) > vmax * (1 + 1e-9):
                 raise InputError(f"packet {name}={value} is outside [-{vmax}, {vmax}]")
         if mode is Mode.DEFAULT:
-            if not isinstance(self.seq, int) or isinstance(self.seq, bool):
-                raise InputError(f"default mode needs an integer seq, got {self.seq!r}")
-            if not 0 <= self.seq < SEQ_MODULUS:
-                raise InputError(f"seq={self.seq} is outside [0, {SEQ_MODULUS - 1}]")
+            self._check_seq()
         if len(self.accel) != 2 or any(a not in (-1, 0, 1) for a in self.accel):
             raise InputError(f"accel must be two values from -1, 0, 1, got {self.accel!r}")
 
+    def _check_seq(self) -> None:
+        if not isinstance(self.seq, int) or isinstance(self.seq, bool):
+            raise InputError(f"default mode needs an integer seq, got {self.seq!r}")
+        if not 0 <= self.seq < SEQ_MODULUS:
+            raise InputError(f"seq={self.seq} is outside [0, {SEQ_MODULUS - 1}]")
+
     def as_dict(self) -> dict[str, float | int | None]:
-        """JSON-ready form ``{"v", "omega", "seq"}``."""
+        """JSON-ready form ``{"v", "omega", "seq"}`` (a relay packet: ``v`` and ``omega`` None)."""
+        if self.relay is not None:
+            return {"v": None, "omega": None, "seq": self.seq}
         return {"v": self.v, "omega": self.omega, "seq": self.seq}
 
     def as_json(self) -> dict[str, object]:
-        """Like :meth:`as_dict`, with ``accel``."""
-        return {**self.as_dict(), "accel": list(self.accel)}
+        """Like :meth:`as_dict`, with ``accel`` and, for a relay packet, ``relay``."""
+        out: dict[str, object] = {**self.as_dict(), "accel": list(self.accel)}
+        if self.relay is not None:
+            r = self.relay
+            out["relay"] = {"v": r.v, "accel": r.accel, "age": r.age, "hops": r.hops}
+        return out
 
 
 SEQ_BITS = 12

@@ -8,6 +8,13 @@ that runs on a robot closes the loop. Publishes camera ``image_raw`` (bgr8) and
 ``camera_info``, both robots' odometry, and the ground truth (``~relative_pose`` and
 ``~formation_error``, geometry_msgs/Pose2D).
 
+With ``~followers`` N > 1 (default 1) it simulates a column: the leader and N followers, each
+holding the scenario's set-point to the robot ahead and starting at ``s0`` behind it. Follower
+i's topics then live under ``robot<i>/`` (its camera, odometry and command), and its camera sees
+the screen of the robot ahead: the leader's (``~screen_topic``) for the first, and
+``robot<i-1>/leader_screen/frame`` (that follower's own screen node) for the others, as
+``sim_column.launch`` wires them. Each follower's camera draws its own noise from the seed.
+
 Parameters: ``~scenario`` (built-in name or TOML file, ``straight``), ``~leader_velocity_topic``
 (``leader/cmd_vel``), ``~follower_cmd_topic`` (``mobile_base/commands/velocity``),
 ``~screen_topic`` (``leader_screen/frame``), ``~camera_ns`` (``camera/rgb``), ``~seed`` (1),
@@ -25,6 +32,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import rospy
@@ -44,6 +52,7 @@ from oisac.sim.camera_model import CameraEffects, CameraModel
 from oisac.sim.drive import SUBSTEP, Body, leader_command
 from oisac.sim.robot import KobukiBase, RobotModel
 from oisac.sim.scenario import builtin_scenarios, load_scenario
+from oisac.sim.world import pose_behind
 
 __all__ = ["SimPairNode", "main"]
 
@@ -61,8 +70,21 @@ def _odom(pose: np.ndarray, u: np.ndarray, frame: str, stamp: rospy.Time) -> Odo
     return msg
 
 
+@dataclass
+class _Follower:
+    """One simulated follower: its body, camera, command and the screen of the robot ahead."""
+
+    body: Body
+    camera: CameraModel
+    prefix: str  # its topics' namespace ("" for a pair, "robot<i>/" in a column)
+    u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    screen: np.ndarray | None = None  # the last frame of the screen ahead
+    screen_id: int = 0
+    pubs: dict[str, rospy.Publisher] = field(default_factory=dict)
+
+
 class SimPairNode:
-    """The simulated pair's state (construct after ``rospy.init_node``)."""
+    """The simulated pair's (or column's) state (construct after ``rospy.init_node``)."""
 
     def __init__(self) -> None:
         name = str(rospy.get_param("~scenario", "straight"))
@@ -72,54 +94,41 @@ class SimPairNode:
         except OisacError as err:
             raise rospy.ROSInitException(str(err)) from None
         sc = self.scenario
+        n = rospy.get_param("~followers", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 8:
+            raise rospy.ROSInitException(f"~followers must be an integer in [1, 8], got {n!r}")
         self.intrinsics = CameraIntrinsics.default()
         self.layout = ScreenLayout.for_mode(sc.follower.mode)
-        rng = np.random.default_rng(int(rospy.get_param("~seed", sc.seed)))
-        self.camera = CameraModel(rng, intrinsics=self.intrinsics, layout=self.layout)
+        seed = int(rospy.get_param("~seed", sc.seed))
         # the same Turtlebot2 bases as the closed-loop simulator, drawn from the seed
         robot = RobotModel.turtlebot2()
-        trial = robot.draw(int(rospy.get_param("~seed", sc.seed)))
+        trials = [robot.draw(seed if i == 0 else seed * 1000 + i) for i in range(n)]
         limits = (robot.accel_max_v, robot.accel_max_w)
-        self._follower = Body(
-            KobukiBase(robot.follower_tau, robot.dead_time, limits, trial.follower_ratio, SUBSTEP),
-            np.zeros(3),
-        )
+        self.followers: list[_Follower] = []
+        pose = np.zeros(3)
+        for i, trial in enumerate(trials):
+            rng = np.random.default_rng(np.random.SeedSequence([seed, i]) if i else seed)
+            base = KobukiBase(robot.follower_tau, robot.dead_time, limits, trial.follower_ratio, SUBSTEP)
+            camera = CameraModel(rng, intrinsics=self.intrinsics, layout=self.layout)
+            self.followers.append(_Follower(Body(base, pose), camera, "" if n == 1 else f"robot{i + 1}/"))
+            pose = pose_behind(pose, np.array(sc.s0, dtype=np.float64))
         self._leader = Body(
-            KobukiBase(robot.leader_tau, robot.dead_time, limits, trial.leader_ratio, SUBSTEP),
+            KobukiBase(robot.leader_tau, robot.dead_time, limits, trials[0].leader_ratio, SUBSTEP),
             world_leader(np.zeros(3), sc.s0),
         )
         self._accel = np.array([VelocityLimits().dv_max, VelocityLimits().domega_max])
         self.u_lcmd = np.zeros(2)  # the leader's command
-        self.u_cmd = np.zeros(2)
         self._sim_t = 0.0  # simulated time the bodies have reached
-        self.screen: np.ndarray | None = None
-        self._screen_id = 0
         self._lock = threading.Lock()
         self._t0 = rospy.get_time()
         self._t = 0.0
-        ns = str(rospy.get_param("~camera_ns", "camera/rgb")).rstrip("/")
         self.pub_leader_vel = rospy.Publisher(
             str(rospy.get_param("~leader_velocity_topic", "leader/cmd_vel")), Twist, queue_size=10
         )
-        self.pub_image = rospy.Publisher(f"{ns}/image_raw", Image, queue_size=1)
-        self.pub_info = rospy.Publisher(f"{ns}/camera_info", CameraInfo, queue_size=1)
         self.pub_leader_odom = rospy.Publisher("leader/odom", Odometry, queue_size=1)
-        self.pub_follower_odom = rospy.Publisher("odom", Odometry, queue_size=1)
         self.pub_truth = rospy.Publisher("~relative_pose", Pose2D, queue_size=1)
         self.pub_error = rospy.Publisher("~formation_error", Pose2D, queue_size=1)
-        rospy.Subscriber(
-            str(rospy.get_param("~follower_cmd_topic", "mobile_base/commands/velocity")),
-            Twist,
-            self._on_cmd,
-            queue_size=1,
-        )
-        rospy.Subscriber(
-            str(rospy.get_param("~screen_topic", "leader_screen/frame")),
-            Image,
-            self._on_screen,
-            queue_size=1,
-            buff_size=2**24,
-        )
+        self._wire(n)
         self._stop_at_end = bool(rospy.get_param("~stop_at_end", False))
         status_every = float(rospy.get_param("~status_every", 5.0))
         if status_every > 0:
@@ -138,11 +147,27 @@ class SimPairNode:
         self._pub_timer = rospy.Timer(rospy.Duration(1 / sc.f_pub), self._on_publish)
         self._cam_timer = rospy.Timer(rospy.Duration(1 / sc.camera.fps), self._on_camera)
 
-    def _on_cmd(self, msg: Twist) -> None:
-        with self._lock:
-            self.u_cmd = np.array([msg.linear.x, msg.angular.z], dtype=np.float64)
+    def _wire(self, n: int) -> None:
+        """Each follower's publishers and subscribers, under its prefix."""
+        ns = str(rospy.get_param("~camera_ns", "camera/rgb")).rstrip("/")
+        cmd = str(rospy.get_param("~follower_cmd_topic", "mobile_base/commands/velocity"))
+        leader_screen = str(rospy.get_param("~screen_topic", "leader_screen/frame"))
+        for i, f in enumerate(self.followers):
+            pre = f.prefix
+            f.pubs["image"] = rospy.Publisher(f"{pre}{ns}/image_raw", Image, queue_size=1)
+            f.pubs["info"] = rospy.Publisher(f"{pre}{ns}/camera_info", CameraInfo, queue_size=1)
+            f.pubs["odom"] = rospy.Publisher(f"{pre}odom", Odometry, queue_size=1)
+            if n > 1:
+                f.pubs["error"] = rospy.Publisher(f"~{pre}formation_error", Pose2D, queue_size=1)
+            rospy.Subscriber(f"{pre}{cmd}", Twist, self._on_cmd, callback_args=f, queue_size=1)
+            screen = leader_screen if i == 0 else f"{self.followers[i - 1].prefix}leader_screen/frame"
+            rospy.Subscriber(screen, Image, self._on_screen, callback_args=f, queue_size=1, buff_size=2**24)
 
-    def _on_screen(self, msg: Image) -> None:
+    def _on_cmd(self, msg: Twist, f: _Follower) -> None:
+        with self._lock:
+            f.u_cmd = np.array([msg.linear.x, msg.angular.z], dtype=np.float64)
+
+    def _on_screen(self, msg: Image, f: _Follower) -> None:
         try:
             frame = image_to_array(msg)
         except OisacError as err:
@@ -152,8 +177,8 @@ class SimPairNode:
             rospy.logwarn_throttle(5, f"screen frame has shape {frame.shape}, expected the layout's")
             return
         with self._lock:
-            self.screen = frame
-            self._screen_id += 1
+            f.screen = frame
+            f.screen_id += 1
 
     @property
     def leader(self) -> np.ndarray:
@@ -162,8 +187,8 @@ class SimPairNode:
 
     @property
     def follower(self) -> np.ndarray:
-        """The follower's world pose."""
-        return self._follower.pose
+        """The (first) follower's world pose."""
+        return self.followers[0].body.pose
 
     @property
     def u_leader(self) -> np.ndarray:
@@ -172,15 +197,19 @@ class SimPairNode:
 
     @property
     def u_base(self) -> np.ndarray:
-        """The follower's actual velocity."""
-        return self._follower.velocity
+        """The (first) follower's actual velocity."""
+        return self.followers[0].body.velocity
+
+    def _ahead(self, i: int) -> np.ndarray:
+        return self.leader if i == 0 else self.followers[i - 1].body.pose
 
     def _substep(self) -> None:
-        """One substep of both bodies (hold the lock)."""
+        """One substep of every body (hold the lock)."""
         seg = self.scenario.segment_at(self._sim_t)[1]
         self.u_lcmd = leader_command(self.u_lcmd, np.array([seg.v, seg.omega]), self._accel, False)
         self._leader.step(self.u_lcmd)
-        self._follower.step(self.u_cmd)
+        for f in self.followers:
+            f.body.step(f.u_cmd)
         self._sim_t += SUBSTEP
 
     def _run_clock(self) -> None:
@@ -204,7 +233,7 @@ class SimPairNode:
         rospy.signal_shutdown("scenario ended")
 
     def _on_move(self, _event: object) -> None:
-        """Step both bodies in the simulator's substeps up to the clock (at most 0.1 s at once)."""
+        """Step the bodies in the simulator's substeps up to the clock (at most 0.1 s at once)."""
         with self._lock:
             t = rospy.get_time() - self._t0
             self._t = t
@@ -219,15 +248,19 @@ class SimPairNode:
             self._end()
 
     def _on_status(self, _event: object) -> None:
-        """One line: simulated time, true formation error and gap (ground truth)."""
+        """One line: simulated time, each follower's true formation error and gap (ground truth)."""
         with self._lock:
-            t, s = self._sim_t, relative_pose(self.leader, self.follower)
-        eps = formation_error(s, self.scenario.segment_at(t)[1].s_bar)
-        gap = float(np.hypot(s[0], s[1]))
-        rospy.loginfo(
-            f"sim_pair: t {t:5.1f}/{self.scenario.duration:g} s, error x {eps[0]:+.3f} y {eps[1]:+.3f} m, "
-            f"gap {gap:.3f} m"
-        )
+            t = self._sim_t
+            rel = [relative_pose(self._ahead(i), f.body.pose) for i, f in enumerate(self.followers)]
+        s_bar = self.scenario.segment_at(t)[1].s_bar
+        parts = []
+        for i, s in enumerate(rel):
+            eps = formation_error(s, s_bar)
+            name = "" if len(rel) == 1 else f"robot{i + 1} "
+            parts.append(
+                f"{name}error x {eps[0]:+.3f} y {eps[1]:+.3f} m, gap {float(np.hypot(s[0], s[1])):.3f} m"
+            )
+        rospy.loginfo(f"sim_pair: t {t:5.1f}/{self.scenario.duration:g} s, " + "; ".join(parts))
 
     def _on_publish(self, _event: object) -> None:
         with self._lock:
@@ -238,30 +271,47 @@ class SimPairNode:
 
     def _on_camera(self, _event: object) -> None:
         with self._lock:
-            s = relative_pose(self.leader, self.follower)
-            screen, screen_id = self.screen, self._screen_id
-            leader, follower, u_l, u_f, t = self.leader, self.follower, self.u_leader, self.u_base, self._t
+            t = self._t
+            views = [
+                (
+                    f,
+                    relative_pose(self._ahead(i), f.body.pose),
+                    f.screen,
+                    f.screen_id,
+                    f.body.pose.copy(),
+                    f.body.velocity.copy(),
+                )
+                for i, f in enumerate(self.followers)
+            ]
+            leader, u_l = self.leader.copy(), self.u_leader.copy()
         stamp = rospy.Time.now()
-        if screen is not None:
-            blur = self.intrinsics.fx * abs(u_f[1]) * self.scenario.camera.exposure
-            shot = self.camera.capture(
-                screen,
-                RelativePose(float(s[0]), float(s[1]), float(s[2])),
-                CameraEffects(defocus_sigma_px=0.5, motion_blur_px=blur, noise_sigma=2.0, jpeg_quality=None),
-                screen_id=screen_id,
-            )
-            img = array_to_image(shot.image)
-            img.header.stamp = stamp
-            img.header.frame_id = "camera_rgb_optical_frame"
-            info = intrinsics_to_camera_info(self.intrinsics)
-            info.header = img.header
-            self.pub_info.publish(info)
-            self.pub_image.publish(img)
+        s_bar = self.scenario.segment_at(t)[1].s_bar
+        for i, (f, s, screen, screen_id, pose, u_f) in enumerate(views):
+            if screen is not None:
+                blur = self.intrinsics.fx * abs(u_f[1]) * self.scenario.camera.exposure
+                shot = f.camera.capture(
+                    screen,
+                    RelativePose(float(s[0]), float(s[1]), float(s[2])),
+                    CameraEffects(
+                        defocus_sigma_px=0.5, motion_blur_px=blur, noise_sigma=2.0, jpeg_quality=None
+                    ),
+                    screen_id=screen_id,
+                )
+                img = array_to_image(shot.image)
+                img.header.stamp = stamp
+                img.header.frame_id = f"{f.prefix}camera_rgb_optical_frame"
+                info = intrinsics_to_camera_info(self.intrinsics)
+                info.header = img.header
+                f.pubs["info"].publish(info)
+                f.pubs["image"].publish(img)
+            f.pubs["odom"].publish(_odom(pose, u_f, f"{f.prefix}base_link", stamp))
+            eps = formation_error(s, s_bar)
+            if i == 0:
+                self.pub_truth.publish(Pose2D(x=float(s[0]), y=float(s[1]), theta=float(s[2])))
+                self.pub_error.publish(Pose2D(x=float(eps[0]), y=float(eps[1]), theta=float(eps[2])))
+            if "error" in f.pubs:
+                f.pubs["error"].publish(Pose2D(x=float(eps[0]), y=float(eps[1]), theta=float(eps[2])))
         self.pub_leader_odom.publish(_odom(leader, u_l, "leader/base_link", stamp))
-        self.pub_follower_odom.publish(_odom(follower, u_f, "base_link", stamp))
-        self.pub_truth.publish(Pose2D(x=float(s[0]), y=float(s[1]), theta=float(s[2])))
-        eps = formation_error(s, self.scenario.segment_at(t)[1].s_bar)
-        self.pub_error.publish(Pose2D(x=float(eps[0]), y=float(eps[1]), theta=float(eps[2])))
 
 
 def main() -> None:

@@ -16,6 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from oisac.errors import InputError
+from oisac.link.packet import Relay
 
 __all__ = ["DisplayPipeline", "DisplaySettings", "Message"]
 
@@ -55,6 +56,7 @@ class Message:
         v: Leader linear velocity, m/s.
         omega: Leader angular velocity, rad/s.
         accel: Leader acceleration state ``(a_v, a_omega)`` in -1/0/+1.
+        relay: A relay of the column's leader instead of the robot's own velocity, or None.
     """
 
     seq: int
@@ -62,6 +64,7 @@ class Message:
     v: float
     omega: float
     accel: tuple[int, int] = (0, 0)
+    relay: Relay | None = None
 
 
 class DisplayPipeline:
@@ -114,10 +117,12 @@ class DisplayPipeline:
             msg = self._batch.popleft()
             self._busy = (msg, self._free_at + self.settings.t_tx)
 
-    def publish(self, t: float, v: float, omega: float, accel: tuple[int, int] = (0, 0)) -> Message:
-        """Publish the leader's velocity (and acceleration state) at time ``t``; returns the message."""
+    def publish(
+        self, t: float, v: float, omega: float, accel: tuple[int, int] = (0, 0), relay: Relay | None = None
+    ) -> Message:
+        """Publish the robot's velocity and acceleration state (or a relay) at ``t``; returns the message."""
         self.advance(t)
-        msg = Message(self._count, t, float(v), float(omega), accel)
+        msg = Message(self._count, t, float(v), float(omega), accel, relay)
         self._count += 1
         self._socket.append(msg)
         self.advance(t)

@@ -20,7 +20,7 @@ from oisac.control.law import VelocityLimits
 from oisac.core.kinematics import relative_pose
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
-from oisac.link.packet import SEQ_MODULUS, Mode, Packet
+from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Relay
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
@@ -129,7 +129,7 @@ class Eye:
         self.receiver = Receiver(mode=mode, key=key)
         self.shake = Shake(scenario.camera.shake, rng)
         self.fault_rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 11]))
-        self.screens: dict[tuple[int, float, float], np.ndarray] = {}
+        self.screens: dict[tuple[int, float, float, Relay | None], np.ndarray] = {}
         self.blank = self.renderer.static_frame.copy()
         # what the leader's screen showed at each camera frame, newest last (for a relay)
         depth = 2 + (adversary.delay_frames if adversary is not None else 0)
@@ -162,15 +162,18 @@ class Eye:
     def _screen(self, msg: Message | None, limits: VelocityLimits) -> tuple[np.ndarray, int]:
         if msg is None:
             return self.blank, -1
-        key = (msg.seq, msg.v, msg.omega)
+        key = (msg.seq, msg.v, msg.omega, msg.relay)
         if key not in self.screens:
             default = self.mode is Mode.DEFAULT
-            packet = Packet(
-                v=float(np.clip(msg.v, -limits.v_max, limits.v_max)),
-                omega=float(np.clip(msg.omega, -limits.omega_max, limits.omega_max)),
-                seq=msg.seq % SEQ_MODULUS if default else None,
-                accel=msg.accel if default else (0, 0),
-            )
+            if msg.relay is not None and default:
+                packet = Packet.relayed(msg.relay, msg.seq % SEQ_MODULUS)
+            else:
+                packet = Packet(
+                    v=float(np.clip(msg.v, -limits.v_max, limits.v_max)),
+                    omega=float(np.clip(msg.omega, -limits.omega_max, limits.omega_max)),
+                    seq=msg.seq % SEQ_MODULUS if default else None,
+                    accel=msg.accel if default else (0, 0),
+                )
             self.renderer.counter = msg.seq  # a keyed leader counts its published messages
             if len(self.screens) > 8:
                 self.screens.clear()

@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from oisac.control.column import ColumnParams
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
@@ -190,11 +191,14 @@ def simulate_column(
     ekf_settings: LeaderEkfSettings | None = None,
     key: LinkKey | None = None,
     faults_at: dict[int, tuple[Fault, ...]] | None = None,
+    column: ColumnParams | None = None,
 ) -> list[RunLog]:
     """Run a column: the leader and ``followers`` robots, each following the one ahead.
 
     Every follower holds the scenario's set-point to the robot ahead and starts at its ``s0``
-    behind it; each one's screen shows its own velocity command (the predecessor-only design).
+    behind it; each one's screen shows its own velocity command, and with ``column`` relaying
+    (:class:`~oisac.control.column.ColumnParams`), on some frames the column leader's speed
+    (the predecessor-plus-leader design; by default predecessor-only).
     The first follower is the one :func:`simulate` runs (the same seed draws the same trial);
     the others draw their own robots from ``SeedSequence([seed, index])``.
 
@@ -212,7 +216,19 @@ def simulate_column(
         raise InputError(f"followers must be an integer in [1, 16], got {followers!r}")
     logs = [RunLog(scenario, follower) for _ in range(followers)]
     return _run(
-        scenario, follower, followers, seed, all_frames, None, logs, robot, ekf_settings, None, key, faults_at
+        scenario,
+        follower,
+        followers,
+        seed,
+        all_frames,
+        None,
+        logs,
+        robot,
+        ekf_settings,
+        None,
+        key,
+        faults_at,
+        column,
     )
 
 
@@ -236,6 +252,7 @@ def _run(
     adversary: Adversary | None,
     key: LinkKey | None,
     faults_at: dict[int, tuple[Fault, ...]] | None = None,
+    column: ColumnParams | None = None,
 ) -> list[RunLog]:
     robot = robot or RobotModel.turtlebot2()
     base_seed = scenario.seed if seed is None else seed
@@ -248,6 +265,8 @@ def _run(
     for log, hop_trial in zip(logs, trials, strict=True):
         log.scenario, log.robot, log.trial = scenario, robot, hop_trial
     config, ekf_settings = _config(scenario, follower, robot, ekf_settings, key)
+    if column is not None:
+        config = replace(config, column=column)
     for log in logs:
         log.ekf_settings = ekf_settings if follower == "ekf" else None
     world = World(scenario, config, robot, trials, logs[0].frames, adversary, key, faults_at)

@@ -35,13 +35,21 @@ from oisac.sim.eye import Eye
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
 from oisac.sim.scenario import Fault, Scenario
 
-__all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World"]
+__all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World", "pose_behind"]
 
 CONTROL_DT = 0.1  # s, the paper's control period
 PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
+RELAY_REPEATS = 2  # publications in a row that carry one relay
 
 # after each control step: (hop index, time, hop, the leader's profile command, the set-point)
 RowHook = Callable[[int, float, "Hop", tuple[float, float], np.ndarray], None]
+
+
+def pose_behind(ahead: np.ndarray, s0: np.ndarray) -> np.ndarray:
+    """The world pose of a robot that sees the robot at world pose ``ahead`` at relative pose ``s0``."""
+    theta = float(ahead[2] - s0[2])
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([ahead[0] - (c * s0[0] - s * s0[1]), ahead[1] - (s * s0[0] + c * s0[1]), theta])
 
 
 def start_moving(base: KobukiBase, u: np.ndarray) -> None:
@@ -97,6 +105,8 @@ class Hop:
     frames: list[dict[str, float]] = field(default_factory=list)
     u_base: np.ndarray = field(default_factory=lambda: np.zeros(2))
     u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    relayed_accel: int = 0  # the leader's acceleration state this hop's screen last relayed
+    relay_left: int = 0  # publications still to carry the relay
 
     @property
     def pose(self) -> np.ndarray:
@@ -117,7 +127,8 @@ class World:
             the leader's base ratio comes from it).
         frames: The first hop's per-frame log (the caller's RunLog keeps it on interruption).
         adversary: An attack on the first hop, or None.
-        key: A link key every screen and receiver shares, or None.
+        key: The fleet's link key, or None; link i (robot i-1's screen to robot i) uses
+            ``key.for_link(i)``.
         faults_at: Camera faults per hop index (1 = first follower); hops not named get the
             scenario's faults if they are the first, none otherwise (``leader_stop`` is the
             leader's, whoever is named).
@@ -144,7 +155,8 @@ class World:
         pose = np.zeros(3)
         for i, trial in enumerate(trials):
             rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 7]))
-            eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, key)
+            link_key = None if key is None else key.for_link(i + 1)  # each link its own key
+            eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, link_key)
             if i == 0 and frames is not None:
                 eye.frames = frames
             if faults_at is not None and i + 1 in faults_at:
@@ -166,7 +178,7 @@ class World:
                 frames=eye.frames,
             )
             self.hops.append(hop)
-            pose = self._behind(pose, np.array(scenario.s0, dtype=np.float64))
+            pose = pose_behind(pose, np.array(scenario.s0, dtype=np.float64))
         first = trials[0]
         self.leader_base = KobukiBase(
             robot.leader_tau, robot.dead_time, base_limits, first.leader_ratio, SUBSTEP
@@ -175,15 +187,9 @@ class World:
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
+        self._n_pub = 0  # publications so far (every ``column.relay_every``-th of a follower's is a relay)
         if scenario.start == "formation":
             self._start_in_formation()
-
-    @staticmethod
-    def _behind(ahead: np.ndarray, s0: np.ndarray) -> np.ndarray:
-        """The world pose of a robot that sees the robot at ``ahead`` at relative pose ``s0``."""
-        theta = float(ahead[2] - s0[2])
-        c, s = math.cos(theta), math.sin(theta)
-        return np.array([ahead[0] - (c * s0[0] - s * s0[1]), ahead[1] - (s * s0[0] + c * s0[1]), theta])
 
     def _start_in_formation(self) -> None:
         """Every robot already driving at the start.
@@ -261,10 +267,23 @@ class World:
         target = np.zeros(2) if stopped else np.array(self._profile(t)[:2])
         state = _state(target - self.u_lcmd)
         self.hops[0].ahead.publish(t + self.pipe_t0, float(self.u_lcmd[0]), float(self.u_lcmd[1]), state)
+        every = self.config.column.relay_every
         for hop, behind in zip(self.hops[:-1], self.hops[1:], strict=True):
             u = hop.brain.command
             state = _state(hop.brain.target - u)
-            behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state)
+            relay = hop.brain.relay(t) if every else None
+            # a relay every ``relay_every`` publications, and at once when the leader's state
+            # changes; each on two publications in a row, so that the screen shows it even when
+            # its queue keeps only the newest message (T_tx is longer than a publication period)
+            due = self._n_pub % every == every - 1 if every else False
+            if relay is not None and (due or relay.accel != hop.relayed_accel):
+                hop.relayed_accel, hop.relay_left = relay.accel, RELAY_REPEATS
+            if relay is not None and hop.relay_left > 0:
+                hop.relay_left -= 1
+                behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state, relay)
+            else:
+                behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state)
+        self._n_pub += 1
 
     def _frame(
         self,
@@ -279,7 +298,9 @@ class World:
         shown = hop.eye.record(t, hop.ahead.shown(t + self.pipe_t0))  # what the screen ahead shows
         # decode a frame if the control step that first sees it comes before the next one arrives
         seen_at = control_after(hop.latency.arrival(t), next_control)
-        if all_frames or hop.latency.arrival(next_frame, 1) > seen_at + 1e-9:
+        # (with relays, every frame: as a robot's follower node, it relays what it sees at once)
+        every = all_frames or self.config.column.relays
+        if every or hop.latency.arrival(next_frame, 1) > seen_at + 1e-9:
             poses = (self._ahead_pose(i), hop.pose)
             hook = frame_hook if i == 0 else None
             result = hop.eye.shoot(t, shown, poses, float(hop.u_base[1]), self.limits, hook)

@@ -1,0 +1,132 @@
+"""What a follower in a column knows of the column's leader, and what it relays behind.
+
+In a column each follower sees only the robot ahead. With the *predecessor plus leader* design
+every follower's screen shows, on some of its frames (:attr:`ColumnParams.relay_every`), a
+:class:`~oisac.link.packet.Relay`: the leader's speed and acceleration state with their age.
+The first follower relays the leader's own packets (the robot ahead of it relays nothing); each
+next one relays what the robot ahead relayed, one hop and its own delay older. Ages only grow:
+each hop adds the time from the frame's exposure to the moment it shows the value, plus the
+nominal display delay of the screen it read it from (``link_latency``), and the wire rounds up.
+
+A follower uses the relayed speed one way only: extrapolated to now at the leader's
+acceleration limit, it caps the velocity feed-forward the control law takes from the robot
+ahead. The leader's braking reaches every follower about a hop's control and actuation delay
+earlier than through the robots in between; a relayed value can slow a follower, never speed
+it up, so a relay that lies cannot push a follower into the robot ahead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from oisac.errors import InputError
+from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
+
+__all__ = ["ColumnLink", "ColumnParams"]
+
+
+@dataclass(frozen=True)
+class ColumnParams:
+    """The column design of a follower.
+
+    Attributes:
+        relay_every: Every this many publications of the follower's own screen is a relay
+            packet (0: the *predecessor-only* design, no relays, and relays received are not
+            used). 4 at 20 Hz relays at 5 Hz and keeps 15 own-velocity packets a second.
+        max_age: Seconds beyond which a relayed value is too old to use or relay further.
+    """
+
+    relay_every: int = 0
+    max_age: float = 1.5
+
+    def __post_init__(self) -> None:
+        if (
+            not isinstance(self.relay_every, int)
+            or isinstance(self.relay_every, bool)
+            or self.relay_every < 0
+        ):
+            raise InputError(
+                f"ColumnParams.relay_every must be a non-negative integer, got {self.relay_every!r}"
+            )
+        if self.relay_every == 1:
+            raise InputError("ColumnParams.relay_every = 1 would show no velocity of the robot's own")
+        age = self.max_age
+        if not (isinstance(age, int | float) and math.isfinite(age) and 0 < age <= RELAY_AGE_MAX):
+            raise InputError(f"ColumnParams.max_age must lie in (0, {RELAY_AGE_MAX:.2f}] s, got {age!r}")
+
+    @property
+    def relays(self) -> bool:
+        """The predecessor-plus-leader design is on."""
+        return self.relay_every > 0
+
+
+@dataclass(frozen=True)
+class _Heard:
+    stamp: float  # exposure stamp of the frame that showed it, s
+    relay: Relay  # as shown (age at show time)
+
+
+class ColumnLink:
+    """The column leader as one follower knows it, from the packets of the robot ahead.
+
+    Args:
+        params: The column design.
+        link_latency: Nominal seconds from a screen showing a value to the camera's exposure
+            (the display pipeline's delay), added to every age.
+        leader_accel: The leader's linear acceleration limit, m/s^2 (SPEC's velocity limits),
+            for extrapolating its speed over the value's age.
+    """
+
+    def __init__(self, params: ColumnParams, link_latency: float, leader_accel: float) -> None:
+        self.params = params
+        self.link_latency = link_latency
+        self.leader_accel = leader_accel
+        self._own: _Heard | None = None  # the robot ahead's own packets, as if it were the leader
+        self._relayed: _Heard | None = None  # the robot ahead's relays
+
+    def reset(self) -> None:
+        """Forget everything (a clock fault)."""
+        self._own = self._relayed = None
+
+    def heard(self, stamp: float, packet: Packet) -> None:
+        """Take in a fresh packet of the robot ahead, from a frame exposed at ``stamp`` (s)."""
+        if packet.relay is not None:
+            newer = self._relayed is None or stamp > self._relayed.stamp
+            if newer and packet.relay.age < RELAY_AGE_MAX:  # the wire's largest age: "this old or older"
+                self._relayed = _Heard(stamp, packet.relay)
+        elif math.isfinite(packet.v) and (self._own is None or stamp > self._own.stamp):
+            self._own = _Heard(stamp, Relay(packet.v, packet.accel[0], 0.0, 0))
+
+    def known(self, t: float) -> Relay | None:
+        """What this follower knows of the leader at time ``t`` (s): what it would relay now.
+
+        A relay of the robot ahead, one hop on, if it has one young enough; otherwise the robot
+        ahead's own packets, as the first follower relays the leader's. None if neither is.
+        """
+        for heard in (self._relayed, self._own):
+            if heard is None:
+                continue
+            r = heard.relay
+            age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+            if age <= self.params.max_age:
+                return Relay(r.v, r.accel, age, r.hops + 1)
+        return None
+
+    def leader_speed(self, t: float, ahead: float = 0.0) -> float | None:
+        """The slowing leader's speed extrapolated to ``t + ahead`` (s), from relays; else None.
+
+        Only a leader driving forward and slowing down at its limit counts (its acceleration
+        state -1): its speed is carried over the value's age at that limit, not below zero (a
+        leader slowing to a lower cruise is taken as slowing on: the cap errs slow). A steady or
+        speeding leader caps nothing: a follower may rightly go faster than the leader to close
+        its own gap.
+        """
+        heard = self._relayed
+        if not self.params.relays or heard is None:
+            return None
+        r = heard.relay
+        age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+        if age > self.params.max_age or r.accel >= 0 or r.v <= 0:
+            return None
+        return max(r.v - self.leader_accel * (age + ahead), 0.0)

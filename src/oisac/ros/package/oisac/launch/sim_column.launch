@@ -1,0 +1,71 @@
+<launch>
+  <!-- A column in simulation: a leader and robots-1 followers, each seeing only the robot ahead.
+       The simulated world (sim_pair with ~followers) moves every robot and renders each
+       follower's camera on the screen of the robot ahead. The leader's screen shows its
+       velocity; follower i, in namespace robot<i>, runs its follower node and a screen node of
+       its own showing its command to robot<i+1> (the predecessor-only design). robots: 3 to 6. -->
+  <arg name="robots" default="3"/>
+  <arg name="scenario" default="straight"/>
+  <arg name="follower" default="oisac"/>
+  <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
+  <arg name="sim_time" default="false"/>
+  <arg name="speed" default="1.0"/>
+  <param name="/use_sim_time" value="$(arg sim_time)"/>
+  <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
+    <param name="scenario" value="$(arg scenario)"/>
+    <param name="followers" value="$(eval arg('robots') - 1)"/>
+    <param name="sim_clock" value="$(arg sim_time)"/>
+    <param name="speed" value="$(arg speed)"/>
+    <param name="stop_at_end" value="true"/>
+  </node>
+  <include file="$(find oisac)/launch/leader.launch">
+    <arg name="velocity_topic" value="leader/cmd_vel"/>
+    <arg name="show" value="false"/>
+  </include>
+  <group ns="robot1" if="$(eval arg('robots') &gt; 1)">
+    <include file="$(find oisac)/launch/follower.launch">
+      <arg name="follower" value="$(arg follower)"/>
+      <arg name="s_bar" value="$(arg s_bar)"/>
+    </include>
+    <include file="$(find oisac)/launch/leader.launch">
+      <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
+      <arg name="show" value="false"/>
+    </include>
+  </group>
+  <group ns="robot2" if="$(eval arg('robots') &gt; 2)">
+    <include file="$(find oisac)/launch/follower.launch">
+      <arg name="follower" value="$(arg follower)"/>
+      <arg name="s_bar" value="$(arg s_bar)"/>
+    </include>
+    <include file="$(find oisac)/launch/leader.launch">
+      <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
+      <arg name="show" value="false"/>
+    </include>
+  </group>
+  <group ns="robot3" if="$(eval arg('robots') &gt; 3)">
+    <include file="$(find oisac)/launch/follower.launch">
+      <arg name="follower" value="$(arg follower)"/>
+      <arg name="s_bar" value="$(arg s_bar)"/>
+    </include>
+    <include file="$(find oisac)/launch/leader.launch">
+      <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
+      <arg name="show" value="false"/>
+    </include>
+  </group>
+  <group ns="robot4" if="$(eval arg('robots') &gt; 4)">
+    <include file="$(find oisac)/launch/follower.launch">
+      <arg name="follower" value="$(arg follower)"/>
+      <arg name="s_bar" value="$(arg s_bar)"/>
+    </include>
+    <include file="$(find oisac)/launch/leader.launch">
+      <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
+      <arg name="show" value="false"/>
+    </include>
+  </group>
+  <group ns="robot5" if="$(eval arg('robots') &gt; 5)">
+    <include file="$(find oisac)/launch/follower.launch">
+      <arg name="follower" value="$(arg follower)"/>
+      <arg name="s_bar" value="$(arg s_bar)"/>
+    </include>
+  </group>
+</launch>
