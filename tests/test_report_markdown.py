@@ -58,7 +58,7 @@ def _synthetic_metrics() -> dict[str, Any]:
         }
 
     def segments(k: float) -> list[dict[str, float]]:
-        bounds = [(0.0, 8.0), (8.0, 16.0), (16.0, 24.0), (24.0, 30.0)]
+        bounds = [(0.0, 10.0), (10.0, 20.0), (20.0, 30.0)]
         return [
             {
                 "segment": i,
@@ -147,12 +147,12 @@ def _synthetic_metrics() -> dict[str, Any]:
     m["headline"] = headline(m)
     m["goals"] = goals(m)
     m["elapsed_s"] = 123.4
-    m["_link_table"] = lb.format_table(points)
     return m
 
 
 def _build(m: dict[str, Any]) -> str:
-    return report._report(m, m["_link_table"])
+    """The report's Markdown, as ``run_experiments`` writes it from these metrics."""
+    return report._report(m, lb.format_table([lb.LinkPoint(**p) for p in m["link"]["points"]]))
 
 
 def _render(text: str) -> ET.Element:
