@@ -97,7 +97,8 @@ def marker_ids(centres: np.ndarray, sizes: np.ndarray, tolerance: float) -> np.n
     n = len(centres)
     if n == 0:
         return np.zeros(0, dtype=np.intp)
-    diff = np.abs(centres[:, None, :] - centres[None, :, :]).max(axis=2)
+    x, y = centres[:, 0], centres[:, 1]
+    diff = np.maximum(np.abs(x[:, None] - x[None, :]), np.abs(y[:, None] - y[None, :]))
     near = diff < tolerance * np.minimum(sizes[:, None], sizes[None, :])
     return np.asarray(np.argmax(near, axis=1), dtype=np.intp)  # the diagonal is always near
 

@@ -68,21 +68,17 @@ def find_candidates(
     work["nests"] = work.get("nests", 0) + int(picked.size)
     off = np.asarray(offset, dtype=np.float64)
     found: list[tuple[int, MarkerCandidate]] = []
-    for i in picked.tolist():
-        hull = cv2.convexHull(contours[i])
-        if areas[i] < p.min_convexity * cv2.contourArea(hull):
-            continue
-        m = cv2.moments(contours[int(core[i])])
-        if m["m00"] <= 0:
-            continue
-        core_centre = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-        quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
-        cand = MarkerCandidate(
-            centre=core_centre + off,
-            size=float(np.sqrt(areas[i])),
-            quad=quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None,
-        )
-        found.append((int(depth[i]), cand))
+    if picked.size:
+        centres, solid = _centroids([contours[k] for k in core[picked].tolist()])
+        centres += off
+        sizes = np.sqrt(areas[picked]).tolist()
+        for n, i in enumerate(picked.tolist()):
+            hull = cv2.convexHull(contours[i])
+            if not solid[n] or areas[i] < p.min_convexity * cv2.contourArea(hull):
+                continue
+            quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
+            corners = quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None
+            found.append((int(depth[i]), MarkerCandidate(centre=centres[n], size=sizes[n], quad=corners)))
     kept = _cap(found, p.max_candidates, focus)
     work["candidates"] = work.get("candidates", 0) + len(kept)
     return kept
@@ -284,7 +280,28 @@ def _clear_speckle(
         cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]), cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1])
     )
     density = cv2.blur(corner, (window, window))
-    binary[:-1, :-1][density > density_limit * 255] = 0
+    keep = cv2.compare(density, density_limit * 255, cv2.CMP_LE)  # 255 where not noise
+    view = binary[:-1, :-1]
+    cv2.bitwise_and(view, keep, dst=view)
+
+
+def _centroids(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) centroids of the polygons (as ``cv2.moments``), and (N,) whether each has an area."""
+    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
+    starts = np.zeros(len(contours), dtype=np.intp)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    nxt = np.arange(1, len(pts) + 1)
+    nxt[starts + lengths - 1] = starts  # each contour closes on its first point
+    x, y = pts[:, 0], pts[:, 1]
+    xn, yn = x[nxt], y[nxt]
+    cross = x * yn - xn * y
+    a = np.add.reduceat(cross, starts)  # twice the signed area
+    cx = np.add.reduceat((x + xn) * cross, starts)
+    cy = np.add.reduceat((y + yn) * cross, starts)
+    solid = np.abs(a) > 0
+    safe = np.where(solid, 3.0 * a, 1.0)
+    return np.stack([cx / safe, cy / safe], axis=1), solid
 
 
 def _contour_areas(contours: Sequence[np.ndarray]) -> np.ndarray:
