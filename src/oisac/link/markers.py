@@ -280,7 +280,8 @@ def _clear_speckle(
         cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]), cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1])
     )
     density = cv2.blur(corner, (window, window))
-    keep = cv2.compare(density, density_limit * 255, cv2.CMP_LE)  # 255 where not noise
+    # 255 where not noise (an 8-bit threshold is floored: density > limit, as before)
+    keep = cv2.threshold(density, density_limit * 255, 255, cv2.THRESH_BINARY_INV)[1]
     view = binary[:-1, :-1]
     cv2.bitwise_and(view, keep, dst=view)
 
