@@ -83,6 +83,8 @@ def _read(path: str | os.PathLike[str]) -> dict[str, Any]:
     # cv2 reports some parse failures as a SystemError wrapping the cv2.error.
     except (UnicodeDecodeError, yaml.YAMLError, cv2.error, SystemError) as exc:
         why = one_line(str(exc.__cause__ or exc))
+        if "nesting depth" in why:  # PyYAML >= 6.0.2's own limit, in its words
+            why = "nested too deeply"
         raise ConfigError(f"{path}: cannot read camera info: {why}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of camera info fields")
