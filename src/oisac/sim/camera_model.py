@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -32,206 +31,29 @@ from oisac.link.layout import ScreenLayout
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose, screen_points_camera, viewing_angle
 from oisac.sim.backgrounds import BackgroundBank
+from oisac.sim.camera_effects import CameraEffects, CameraFrame
+from oisac.sim.raster import (
+    Z_NEAR,
+    blend,
+    clip_near,
+    downscale,
+    fixed_point,
+    gaussian_1d,
+    line_kernel,
+    translation,
+)
 
 __all__ = ["CameraEffects", "CameraFrame", "CameraModel"]
 
 FloatArray = npt.NDArray[np.float64]
 ByteArray = npt.NDArray[np.uint8]
 
-#: Screen points closer than this to the camera plane are clipped away, metres.
-_Z_NEAR = 0.01
 #: Margin of the precomputed noise bank, px (the per-frame slice is shifted by up to this).
 _NOISE_MARGIN = 64
 #: Grid stride used to find the raw pixels that a distorted panel covers, px.
 _GRID = 8
 #: Blur variance the bilinear warp adds to the pixel's own 1-px box, camera px**2.
 _WARP_VARIANCE = 1.0 / 6.0
-
-
-def _real(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise InputError(f"CameraEffects.{name} must be a real number, got {value!r}")
-    out = float(value)
-    if not math.isfinite(out):
-        raise InputError(f"CameraEffects.{name} must be finite, got {value!r}")
-    return out
-
-
-@dataclass(frozen=True)
-class CameraEffects:
-    """Optical, display and sensor effects of one capture.
-
-    Attributes:
-        defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10]. On the panel this
-            includes the renderer's own resampling blur (about 0.41 px).
-        motion_blur_px: Length of a linear motion blur, camera px, in [0, 50].
-        motion_blur_angle: Image-plane direction of the motion blur, rad (0 = along +x).
-        noise_sigma: Sensor noise std at mid-grey, grey levels, in [0, 50]. The variance grows
-            linearly with the signal (shot noise): ``sigma**2 * (0.5 + I/256)``.
-        jpeg_quality: JPEG quality in [1, 100], or None for no JPEG round trip.
-        black_level: Grey level the camera records for screen black at normal view, [0, 254].
-        white_level: Grey level for screen white at normal view, (black_level, 255].
-        display_gamma: Screen response exponent at normal view, in [0.2, 5].
-        oblique: Whether contrast falls and gamma rises with the viewing angle (LCD).
-        bezel_m: Width of the dark bezel around the panel, metres, in [0, 0.2].
-    """
-
-    defocus_sigma_px: float = 0.5
-    motion_blur_px: float = 0.0
-    motion_blur_angle: float = 0.0
-    noise_sigma: float = 2.0
-    jpeg_quality: int | None = 90
-    black_level: float = 25.0
-    white_level: float = 230.0
-    display_gamma: float = 1.0
-    oblique: bool = True
-    bezel_m: float = 0.008
-
-    def __post_init__(self) -> None:
-        ranges = {
-            "defocus_sigma_px": (0.0, 10.0),
-            "motion_blur_px": (0.0, 50.0),
-            "motion_blur_angle": (-math.inf, math.inf),
-            "noise_sigma": (0.0, 50.0),
-            "black_level": (0.0, 254.0),
-            "white_level": (1.0, 255.0),
-            "display_gamma": (0.2, 5.0),
-            "bezel_m": (0.0, 0.2),
-        }
-        for name, (lo, hi) in ranges.items():
-            value = _real(getattr(self, name), name)
-            if not lo <= value <= hi:
-                raise InputError(f"CameraEffects.{name} must be in [{lo}, {hi}], got {value}")
-            object.__setattr__(self, name, value)
-        if self.white_level <= self.black_level:
-            raise InputError(
-                f"CameraEffects.white_level must be in (black_level={self.black_level}, 255], "
-                f"got {self.white_level}"
-            )
-        q = self.jpeg_quality
-        if q is not None:
-            if isinstance(q, bool) or not isinstance(q, int | np.integer) or not 1 <= q <= 100:
-                raise InputError(f"CameraEffects.jpeg_quality must be None or in [1, 100], got {q!r}")
-            object.__setattr__(self, "jpeg_quality", int(q))
-        if not isinstance(self.oblique, bool | np.bool_):
-            raise InputError(f"CameraEffects.oblique must be a bool, got {self.oblique!r}")
-        object.__setattr__(self, "oblique", bool(self.oblique))
-
-    @classmethod
-    def randomised(cls, rng: np.random.Generator) -> CameraEffects:
-        """Effects drawn at random over a plausible range.
-
-        Defocus U(0.3, 1.1) px, motion blur U(0, 3) px at a uniform angle, noise U(1, 4),
-        JPEG quality 70..95, black level U(15, 40), white level U(190, 245); the rest default.
-
-        Args:
-            rng: Source of every random choice.
-        """
-        if not isinstance(rng, np.random.Generator):
-            raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        return cls(
-            defocus_sigma_px=float(rng.uniform(0.3, 1.1)),
-            motion_blur_px=float(rng.uniform(0.0, 3.0)),
-            motion_blur_angle=float(rng.uniform(0.0, math.pi)),
-            noise_sigma=float(rng.uniform(1.0, 4.0)),
-            jpeg_quality=int(rng.integers(70, 96)),
-            black_level=float(rng.uniform(15.0, 40.0)),
-            white_level=float(rng.uniform(190.0, 245.0)),
-        )
-
-    def response(self, theta: float) -> FloatArray:
-        """Grey level the camera records for each screen value, before colour cast and noise.
-
-        With ``oblique``, the white-black contrast shrinks by ``cos(theta)**0.5`` (0.71 at
-        60 deg), a quarter of the lost contrast lifts the black level (backlight leakage), and
-        the exponent grows to ``display_gamma * (1 + 0.6 * sin(theta)**2)``.
-
-        Args:
-            theta: Viewing angle between the screen normal and the line to the camera, rad.
-
-        Returns:
-            (256,) float64 grey levels for screen values 0..255.
-        """
-        black, span, gamma = self.black_level, self.white_level - self.black_level, self.display_gamma
-        if self.oblique:
-            t = min(abs(float(theta)), math.pi / 2)
-            k = math.cos(t) ** 0.5
-            black += 0.25 * (1.0 - k) * span
-            span *= k
-            gamma *= 1.0 + 0.6 * math.sin(t) ** 2
-        x = np.arange(256, dtype=np.float64) / 255.0
-        return black + span * x**gamma
-
-
-@dataclass(frozen=True)
-class CameraFrame:
-    """One simulated camera image with its ground truth.
-
-    Attributes:
-        image: (H, W, 3) uint8 BGR camera image.
-        points: (4, 2) float64 true raw pixel positions (with lens distortion) of the marker
-            centres A, B, C, D; NaN for a marker behind the camera.
-        screen_in_view: The panel's front faces the camera and all four panel corners are in
-            front of the camera and inside the image.
-        homography: 3x3 float64 map from screen pixels to ideal camera pixels.
-    """
-
-    image: ByteArray
-    points: FloatArray
-    screen_in_view: bool
-    homography: FloatArray
-
-
-def _translation(dx: float, dy: float) -> FloatArray:
-    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
-
-
-def _clip_near(poly: FloatArray) -> FloatArray:
-    """Clip a 3-D polygon (N, 3) to z >= _Z_NEAR (Sutherland-Hodgman, one plane)."""
-    out: list[FloatArray] = []
-    n = len(poly)
-    for i in range(n):
-        p, q = poly[i], poly[(i + 1) % n]
-        p_in, q_in = p[2] >= _Z_NEAR, q[2] >= _Z_NEAR
-        if p_in:
-            out.append(p)
-        if p_in != q_in:
-            t = (_Z_NEAR - p[2]) / (q[2] - p[2])
-            out.append(p + t * (q - p))
-    return np.array(out, dtype=np.float64).reshape(-1, 3)
-
-
-def _gaussian_1d(sigma: float) -> FloatArray:
-    radius = max(1, math.ceil(3.0 * sigma))
-    x = np.arange(-radius, radius + 1, dtype=np.float64)
-    g = np.exp(-0.5 * (x / sigma) ** 2)
-    return np.asarray(g / g.sum(), dtype=np.float64)
-
-
-def _line_kernel(length: float, angle: float) -> FloatArray:
-    """Normalised kernel of a line segment of ``length`` px at ``angle``, bilinearly splatted.
-
-    Nearly axis-aligned lines (off-axis extent < 0.1 px) are snapped to one row or column.
-    """
-    c, s = math.cos(angle), math.sin(angle)
-    hx, hy = 0.5 * length * c, 0.5 * length * s
-    if abs(hy) < 0.1:
-        hx, hy = math.copysign(0.5 * length, hx if hx != 0 else 1.0), 0.0
-    elif abs(hx) < 0.1:
-        hx, hy = 0.0, math.copysign(0.5 * length, hy)
-    rx, ry = math.ceil(abs(hx) - 1e-9), math.ceil(abs(hy) - 1e-9)
-    kernel = np.zeros((2 * ry + 1, 2 * rx + 1), dtype=np.float64)
-    n = max(2, math.ceil(4 * length) + 1)
-    for t in np.linspace(-1.0, 1.0, n):
-        x, y = t * hx + rx, t * hy + ry
-        x0, y0 = math.floor(x), math.floor(y)
-        fx, fy = x - x0, y - y0
-        for dy, wy in ((0, 1.0 - fy), (1, fy)):
-            for dx, wx in ((0, 1.0 - fx), (1, fx)):
-                yy, xx = y0 + dy, x0 + dx
-                if wx * wy > 0 and 0 <= yy < kernel.shape[0] and 0 <= xx < kernel.shape[1]:
-                    kernel[yy, xx] += wx * wy
-    return np.asarray(kernel / kernel.sum(), dtype=np.float64)
 
 
 class CameraModel:
@@ -413,7 +235,7 @@ class CameraModel:
         if theta >= math.pi / 2:
             return False
         cam = self._cam(plane, self._panel_px)
-        if np.any(cam[:, 2] <= _Z_NEAR):
+        if np.any(cam[:, 2] <= Z_NEAR):
             return False
         ideal = self._ideal(cam)
         x0, y0, x1, y1 = self._canvas
@@ -511,7 +333,7 @@ class CameraModel:
         lay = self.layout
         bx, by = eff.bezel_m / lay.pitch_x_m, eff.bezel_m / lay.pitch_y_m
         bezel_px = self._panel_px + np.array([[-bx, -by], [bx, -by], [bx, by], [-bx, by]])
-        bezel3 = _clip_near(self._cam(plane, bezel_px))
+        bezel3 = clip_near(self._cam(plane, bezel_px))
         if len(bezel3) < 3:
             return
         bezel = self._ideal(bezel3)
@@ -527,13 +349,13 @@ class CameraModel:
         bezel_grey = int(round(0.5 * eff.black_level))
         layer = np.full((size[1], size[0], 3), bezel_grey, dtype=np.uint8)
         if theta < math.pi / 2:  # the front faces the camera: draw the panel's content
-            panel3 = _clip_near(self._cam(plane, self._panel_px))
+            panel3 = clip_near(self._cam(plane, self._panel_px))
             if len(panel3) >= 3:
                 scale_x, scale_y = self._max_scale(plane, panel3)
                 small, sx, sy = self._small_screen(screen, scale_x, scale_y, eff, theta, screen_id)
                 # small-image pixel -> screen px -> camera px -> ROI pixel
                 h_roi = (
-                    _translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0]) @ _translation(0.5, 0.5)
+                    translation(-x0, -y0) @ hom @ np.diag([1.0 / sx, 1.0 / sy, 1.0]) @ translation(0.5, 0.5)
                 )
                 warped = cv2.warpPerspective(
                     small, h_roi, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
@@ -541,12 +363,12 @@ class CameraModel:
                 # colour cast: linear per-channel gains, so they commute with the resampling
                 panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), self._cast_lut)
                 mask = np.zeros((size[1], size[0]), dtype=np.uint8)
-                cv2.fillConvexPoly(mask, _fixed(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
+                cv2.fillConvexPoly(mask, fixed_point(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
                 cv2.copyTo(panel, mask, layer)
         alpha = np.zeros((size[1], size[0]), dtype=np.uint8)
-        cv2.fillConvexPoly(alpha, _fixed(bezel - origin), 255, cv2.LINE_AA, 4)
+        cv2.fillConvexPoly(alpha, fixed_point(bezel - origin), 255, cv2.LINE_AA, 4)
         if self._map is None:
-            _blend(img[y0:y1, x0:x1], layer, alpha)
+            blend(img[y0:y1, x0:x1], layer, alpha)
             return
         # lens distortion: pull the ideal layer into the raw pixels that see it
         g = self._grid_ideal
@@ -563,7 +385,7 @@ class CameraModel:
         border = cv2.BORDER_CONSTANT
         layer_raw = np.asarray(cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         alpha_raw = np.asarray(cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
-        _blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
+        blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
 
     def _small_screen(
         self,
@@ -577,7 +399,7 @@ class CameraModel:
         """The screen in camera grey levels at about the camera's scale, cached by ``screen_id``."""
         if screen_id is None:
             response = np.clip(np.rint(eff.response(theta)), 0, 255).astype(np.uint8)
-            return _downscale(screen, scale_x, scale_y, response)
+            return downscale(screen, scale_x, scale_y, response)
         step = math.log(1.02)
         qx = math.exp(round(math.log(scale_x) / step) * step)
         qy = math.exp(round(math.log(scale_y) / step) * step)
@@ -586,7 +408,7 @@ class CameraModel:
         hit = self._screen_cache.get(key)
         if hit is None:
             response = np.clip(np.rint(eff.response(qt)), 0, 255).astype(np.uint8)
-            hit = _downscale(screen, qx, qy, response)
+            hit = downscale(screen, qx, qy, response)
             if len(self._screen_cache) >= 4:
                 self._screen_cache.pop(next(iter(self._screen_cache)))
             self._screen_cache[key] = hit
@@ -601,8 +423,8 @@ class CameraModel:
         """
         sigma = math.sqrt(max(0.0, eff.defocus_sigma_px**2 - _WARP_VARIANCE))
         length = eff.motion_blur_px
-        gauss = _gaussian_1d(sigma) if sigma >= 0.15 else np.ones(1)
-        line = _line_kernel(length, eff.motion_blur_angle) if length >= 0.25 else np.ones((1, 1))
+        gauss = gaussian_1d(sigma) if sigma >= 0.15 else np.ones(1)
+        line = line_kernel(length, eff.motion_blur_angle) if length >= 0.25 else np.ones((1, 1))
         if gauss.size == 1 and line.size == 1:
             return img
         if line.size == 1:  # defocus only: OpenCV's fixed-point Gaussian is the fastest path
@@ -644,57 +466,6 @@ class CameraModel:
             return np.asarray(cv2.add(img, self._noise, dtype=cv2.CV_8U), dtype=np.uint8)
         cv2.add(img, self._noise, dst=out, dtype=cv2.CV_8U)
         return out
-
-
-def _blend(dst: ByteArray, src: ByteArray, alpha: ByteArray) -> None:
-    """``dst = src * a + dst * (1 - a)`` in place, with ``a = alpha / 255``."""
-    a = alpha.astype(np.float32) * np.float32(1.0 / 255.0)
-    dst[...] = cv2.blendLinear(src, dst, a, 1.0 - a)
-
-
-def _fixed(pts: FloatArray) -> npt.NDArray[np.int32]:
-    """Polygon vertices in OpenCV's 4-bit fixed point (``shift=4``), clamped to int range."""
-    return np.clip(np.rint(pts * 16.0), -(2**28), 2**28).astype(np.int32).reshape(-1, 1, 2)
-
-
-def _downscale(
-    screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
-) -> tuple[np.ndarray, float, float]:
-    """Apply the display response and area-average ``screen`` to ~1 pixel per camera pixel.
-
-    The area average stands for the sensor's pixel integration (a 1-px box); with the bilinear
-    warp that follows, small features keep their place: the centroid of a 9-px square lands
-    < 0.03 px off (median, up to 0.07 px at 45 deg), against up to 0.15 px when warping from
-    a 2x image. Exact halvings (fast 2x2 averages) come first, then one general area resize.
-    The response LUT (non-linear when oblique) must act on screen pixels before light from
-    neighbours mixes; it is applied at the first level at most 4 times finer than the target.
-
-    Args:
-        screen: (H, W) uint8 screen frame.
-        target_x: Wanted scale along x (camera px per screen px at the panel's nearest point).
-        target_y: Same along y.
-        response: (256,) uint8 grey level the camera records for each screen value.
-
-    Returns:
-        The image in camera grey levels, and its x and y scale factors relative to
-        ``screen`` (corner convention).
-    """
-    full_h, full_w = screen.shape
-    img, h, w = screen, full_h, full_w
-    tw = max(2, min(full_w, round(target_x * full_w)))
-    th = max(2, min(full_h, round(target_y * full_h)))
-    mapped = False
-    while w % 2 == 0 and h % 2 == 0 and w // 2 >= tw and h // 2 >= th:
-        if not mapped and w <= 4 * tw and h <= 4 * th:
-            img, mapped = cv2.LUT(img, response), True
-        w, h = w // 2, h // 2
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    if not mapped:
-        img = cv2.LUT(img, response)
-    if (tw, th) != (w, h):
-        w, h = min(w, tw), min(h, th)
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    return img, w / full_w, h / full_h
 
 
 def _describe(value: object) -> str:

@@ -1,0 +1,131 @@
+"""Raster helpers of the simulated camera: warps, clipping, blur kernels, blending, area scaling."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "Z_NEAR",
+    "blend",
+    "clip_near",
+    "downscale",
+    "fixed_point",
+    "gaussian_1d",
+    "line_kernel",
+    "translation",
+]
+
+FloatArray = npt.NDArray[np.float64]
+ByteArray = npt.NDArray[np.uint8]
+
+#: Screen points closer than this to the camera plane are clipped away, metres.
+Z_NEAR = 0.01
+
+
+def translation(dx: float, dy: float) -> FloatArray:
+    """The 3x3 homography that shifts by ``(dx, dy)`` px."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def clip_near(poly: FloatArray) -> FloatArray:
+    """Clip a 3-D polygon (N, 3) to z >= Z_NEAR (Sutherland-Hodgman, one plane)."""
+    out: list[FloatArray] = []
+    n = len(poly)
+    for i in range(n):
+        p, q = poly[i], poly[(i + 1) % n]
+        p_in, q_in = p[2] >= Z_NEAR, q[2] >= Z_NEAR
+        if p_in:
+            out.append(p)
+        if p_in != q_in:
+            t = (Z_NEAR - p[2]) / (q[2] - p[2])
+            out.append(p + t * (q - p))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def gaussian_1d(sigma: float) -> FloatArray:
+    """A normalised 1-D Gaussian kernel of standard deviation ``sigma`` px, to 3 sigma."""
+    radius = max(1, math.ceil(3.0 * sigma))
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    return np.asarray(g / g.sum(), dtype=np.float64)
+
+
+def line_kernel(length: float, angle: float) -> FloatArray:
+    """Normalised kernel of a line segment of ``length`` px at ``angle``, bilinearly splatted.
+
+    Nearly axis-aligned lines (off-axis extent < 0.1 px) are snapped to one row or column.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    hx, hy = 0.5 * length * c, 0.5 * length * s
+    if abs(hy) < 0.1:
+        hx, hy = math.copysign(0.5 * length, hx if hx != 0 else 1.0), 0.0
+    elif abs(hx) < 0.1:
+        hx, hy = 0.0, math.copysign(0.5 * length, hy)
+    rx, ry = math.ceil(abs(hx) - 1e-9), math.ceil(abs(hy) - 1e-9)
+    kernel = np.zeros((2 * ry + 1, 2 * rx + 1), dtype=np.float64)
+    n = max(2, math.ceil(4 * length) + 1)
+    for t in np.linspace(-1.0, 1.0, n):
+        x, y = t * hx + rx, t * hy + ry
+        x0, y0 = math.floor(x), math.floor(y)
+        fx, fy = x - x0, y - y0
+        for dy, wy in ((0, 1.0 - fy), (1, fy)):
+            for dx, wx in ((0, 1.0 - fx), (1, fx)):
+                yy, xx = y0 + dy, x0 + dx
+                if wx * wy > 0 and 0 <= yy < kernel.shape[0] and 0 <= xx < kernel.shape[1]:
+                    kernel[yy, xx] += wx * wy
+    return np.asarray(kernel / kernel.sum(), dtype=np.float64)
+
+
+def blend(dst: ByteArray, src: ByteArray, alpha: ByteArray) -> None:
+    """``dst = src * a + dst * (1 - a)`` in place, with ``a = alpha / 255``."""
+    a = alpha.astype(np.float32) * np.float32(1.0 / 255.0)
+    dst[...] = cv2.blendLinear(src, dst, a, 1.0 - a)
+
+
+def fixed_point(pts: FloatArray) -> npt.NDArray[np.int32]:
+    """Polygon vertices in OpenCV's 4-bit fixed point (``shift=4``), clamped to int range."""
+    return np.clip(np.rint(pts * 16.0), -(2**28), 2**28).astype(np.int32).reshape(-1, 1, 2)
+
+
+def downscale(
+    screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
+) -> tuple[np.ndarray, float, float]:
+    """Apply the display response and area-average ``screen`` to ~1 pixel per camera pixel.
+
+    The area average stands for the sensor's pixel integration (a 1-px box); with the bilinear
+    warp that follows, small features keep their place: the centroid of a 9-px square lands
+    < 0.03 px off (median, up to 0.07 px at 45 deg), against up to 0.15 px when warping from
+    a 2x image. Exact halvings (fast 2x2 averages) come first, then one general area resize.
+    The response LUT (non-linear when oblique) must act on screen pixels before light from
+    neighbours mixes; it is applied at the first level at most 4 times finer than the target.
+
+    Args:
+        screen: (H, W) uint8 screen frame.
+        target_x: Wanted scale along x (camera px per screen px at the panel's nearest point).
+        target_y: Same along y.
+        response: (256,) uint8 grey level the camera records for each screen value.
+
+    Returns:
+        The image in camera grey levels, and its x and y scale factors relative to
+        ``screen`` (corner convention).
+    """
+    full_h, full_w = screen.shape
+    img, h, w = screen, full_h, full_w
+    tw = max(2, min(full_w, round(target_x * full_w)))
+    th = max(2, min(full_h, round(target_y * full_h)))
+    mapped = False
+    while w % 2 == 0 and h % 2 == 0 and w // 2 >= tw and h // 2 >= th:
+        if not mapped and w <= 4 * tw and h <= 4 * th:
+            img, mapped = cv2.LUT(img, response), True
+        w, h = w // 2, h // 2
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    if not mapped:
+        img = cv2.LUT(img, response)
+    if (tw, th) != (w, h):
+        w, h = min(w, tw), min(h, th)
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    return img, w / full_w, h / full_h
