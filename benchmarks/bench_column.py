@@ -1,8 +1,12 @@
-"""A column's cost: wall time of a simulated second with 1 to 4 followers, one process.
+"""A column's cost: CPU time of a simulated second with 1 to 4 followers, one process.
 
-Run:  python benchmarks/bench_column.py [--seconds 20]
+Run:  python benchmarks/bench_column.py [--seconds 20] [--design leader|predecessor ...]
 
 Issue 11's goal: a 5-robot column (4 followers) takes at most 5x a 2-robot run (1 follower).
+The 2-robot run is the standard pair (predecessor-only: nothing to relay, so it decodes only the
+frames its control steps use). In the predecessor-plus-leader design every follower decodes every
+camera frame (30 a second), as a follower node on a robot does, to relay what it sees at once.
+CPU time of this process (OpenCV on one thread), so that other load on the machine does not count.
 """
 
 from __future__ import annotations
@@ -14,27 +18,37 @@ import time
 import cv2
 
 from bench_link import machine
+from oisac.experiments.column import DESIGNS
 from oisac.sim.runner import simulate_column
 from oisac.sim.scenario import builtin_scenarios
+
+
+def _cpu(sc, followers: int, design: str) -> float:
+    t0 = time.process_time()
+    simulate_column(sc, followers, seed=1001, column=DESIGNS[design])
+    return time.process_time() - t0
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--design", choices=sorted(DESIGNS), action="append")
     args = ap.parse_args()
     cv2.setNumThreads(1)  # one core
     sc = builtin_scenarios()["straight"].with_(duration=args.seconds)
-    print(f"Machine: {machine()}; OpenCV threads forced to 1; straight, {args.seconds:g} s simulated")
-    print("| robots | followers | wall time (s) | per simulated second (s) | against 2 robots |")
-    print("|---|---|---|---|---|")
-    base = None
-    for followers in (1, 2, 3, 4):
-        t0 = time.perf_counter()
-        simulate_column(sc, followers, seed=1001)
-        wall = time.perf_counter() - t0
-        base = base or wall
-        per = wall / sc.duration
-        print(f"| {followers + 1} | {followers} | {wall:.1f} | {per:.3f} | {wall / base:.2f}x |", flush=True)
+    print(
+        f"Machine: {machine()}; OpenCV threads forced to 1; straight, {args.seconds:g} s simulated; CPU time"
+    )
+    base = _cpu(sc, 1, "predecessor")
+    print(f"\n2 robots (the standard pair): {base:.1f} s, {base / sc.duration:.3f} s per simulated second\n")
+    print("| design | robots | followers | CPU time (s) | per simulated second (s) | against 2 robots |")
+    print("|---|---|---|---|---|---|")
+    for design in args.design or ["predecessor", "leader"]:
+        for followers in (2, 3, 4):
+            cpu = _cpu(sc, followers, design)
+            per, ratio = cpu / sc.duration, cpu / base
+            row = f"| {design} | {followers + 1} | {followers} | {cpu:.1f} | {per:.3f} | {ratio:.2f}x |"
+            print(row, flush=True)
     return 0
 
 

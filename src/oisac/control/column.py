@@ -118,15 +118,18 @@ class ColumnLink:
 
         Only a leader driving forward and slowing down at its limit counts (its acceleration
         state -1): its speed is carried over the value's age at that limit, not below zero (a
-        leader slowing to a lower cruise is taken as slowing on: the cap errs slow). A steady or
-        speeding leader caps nothing: a follower may rightly go faster than the leader to close
-        its own gap.
+        leader slowing to a lower cruise is taken as slowing on: the cap errs slow). A steady,
+        standing or speeding leader caps nothing: a follower may rightly go faster than the
+        leader to close its own gap (at a start, the robots ahead move before the leader's
+        motion reaches it).
         """
         heard = self._relayed
         if not self.params.relays or heard is None:
             return None
         r = heard.relay
         age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
-        if age > self.params.max_age or r.accel >= 0 or r.v <= 0:
+        if age > self.params.max_age:
+            return None
+        if r.accel >= 0 or r.v <= 0:
             return None
         return max(r.v - self.leader_accel * (age + ahead), 0.0)
