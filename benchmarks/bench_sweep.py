@@ -57,7 +57,8 @@ def _same_metrics(a: Path, b: Path) -> bool:
 
 def _overhead(tasks: int, src: Path) -> dict[str, float]:
     sys.path.insert(0, str(src))
-    from oisac.experiments.sweep import Sweep, Task, noop, task_key
+    from oisac.experiments.sweep import Sweep, Task, task_key
+    from oisac.experiments.sweep_workers import noop
 
     jobs = [Task(task_key(noop, i), noop, (i,)) for i in range(tasks)]
     inproc = Sweep(1)

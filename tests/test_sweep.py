@@ -9,7 +9,8 @@ from oisac.cli.main import main
 from oisac.errors import InputError
 from oisac.experiments import trials as tr
 from oisac.experiments.report_io import trials_section
-from oisac.experiments.sweep import ResultStore, Sweep, Task, check_scheduler_address, noop, task_key
+from oisac.experiments.sweep import ResultStore, Sweep, Task, check_scheduler_address, task_key
+from oisac.experiments.sweep_workers import noop
 
 
 def _square(x: int) -> int:

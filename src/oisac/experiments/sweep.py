@@ -27,11 +27,18 @@ import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from oisac.errors import InputError, OisacError
 from oisac.experiments.sweep_store import ResultStore
+from oisac.experiments.sweep_workers import (
+    call_task,
+    code_digest,
+    has_bokeh,
+    quiet_dask,
+    trimmed_malloc,
+    workers_ignore_ctrl_c,
+)
 
 __all__ = [
     "SCHEDULER_ENV",
@@ -52,6 +59,9 @@ STORE_DIR = "sweep-store"
 CONNECT_TIMEOUT_S = 5.0
 #: Times a task that raised is run again before the sweep fails.
 RETRIES = 2
+
+#: The Dask setting of the environment variable that the local workers are started without.
+TRIM_ENVIRON = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
 
 _ADDRESS = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]{0,252})):(\d{1,5})")
 
@@ -110,75 +120,6 @@ def check_scheduler_address(address: str) -> tuple[str, int]:
     return host, port
 
 
-def _call(fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
-    """What a worker runs for a task (its keyword arguments kept apart from ``Client.submit``'s)."""
-    return fn(*args, **kwargs)
-
-
-def _has_bokeh() -> bool:
-    """Whether bokeh imports here (the dashboard's pages need it)."""
-    import importlib.util
-
-    return importlib.util.find_spec("bokeh") is not None
-
-
-def noop(index: int) -> int:
-    """An empty task (the engine's overhead per task is measured with it)."""
-    return index
-
-
-def code_digest() -> str:
-    """A digest of the installed oisac's source and the numeric libraries' versions.
-
-    Workers whose digest differs from the client's would not give bit-for-bit the same results.
-    """
-    import cv2
-    import numpy as np
-
-    import oisac
-
-    root = Path(oisac.__file__).parent
-    h = hashlib.sha256(f"numpy {np.__version__} opencv {cv2.__version__}".encode())
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-@contextmanager
-def _quiet_dask() -> Iterator[None]:
-    """Dask's loggers at ERROR (their INFO and WARNING lines would break the progress bars)."""
-    loggers = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
-    levels = [lg.level for lg in loggers]
-    for lg in loggers:
-        lg.setLevel(logging.ERROR)
-    try:
-        yield
-    finally:
-        for lg, level in zip(loggers, levels, strict=True):
-            lg.setLevel(level)
-
-
-@contextmanager
-def _workers_ignore_ctrl_c() -> Iterator[None]:
-    """SIGINT ignored while the local workers are spawned, so that they inherit that.
-
-    Ctrl-C in a terminal goes to every process of the job: the workers would each die with a
-    traceback while this process stops them in order (it keeps what finished, then closes).
-    """
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
 class Sweep:
     """Runs the tasks of sweeps: in this process, on a local Dask cluster, or on a running one.
 
@@ -219,6 +160,7 @@ class Sweep:
         self._cluster: Any = None
         self._quiet: Any = None
         self.computed = 0  # tasks this engine ran (not loaded from a store)
+        self.note = ""  # what describe() adds about the cluster
 
     @classmethod
     def from_args(cls, workers: int, scheduler: str | None = None, **kwargs: Any) -> Sweep:
@@ -239,10 +181,10 @@ class Sweep:
             return None
         try:
             served = "dashboard" in self._client.scheduler_info().get("services", {})
-            has_bokeh = served and self._client.run_on_scheduler(_has_bokeh)
+            pages = served and self._client.run_on_scheduler(has_bokeh)
         except (OSError, RuntimeError):
             return None
-        return str(self._client.dashboard_link) if has_bokeh else None
+        return str(self._client.dashboard_link) if pages else None
 
     def describe(self) -> str:
         """One line: where the tasks run, and the dashboard's address when there is one."""
@@ -251,7 +193,8 @@ class Sweep:
         n = len(self._client.scheduler_info().get("workers", {}))
         where = f"Dask cluster at {self.scheduler}" if self.scheduler else "local Dask cluster"
         link = self.dashboard_link
-        return f"sweep: {where}, {n} worker{'s' * (n != 1)}" + (f"; dashboard {link}" if link else "")
+        text = f"sweep: {where}, {n} worker{'s' * (n != 1)}" + (f"; dashboard {link}" if link else "")
+        return text + (f"; {self.note}" if self.note else "")
 
     def __enter__(self) -> Sweep:
         self.start()
@@ -269,7 +212,7 @@ class Sweep:
         """
         if self._client is not None or self.kind == "in-process":
             return
-        self._quiet = _quiet_dask()
+        self._quiet = quiet_dask()
         self._quiet.__enter__()
         try:
             if self.kind == "cluster":
@@ -284,9 +227,14 @@ class Sweep:
         import dask
         from distributed import Client, LocalCluster
 
-        # one task a worker at a time: the costliest tasks start first and none waits behind another
-        config = {"distributed.scheduler.worker-saturation": 1.0}
-        with dask.config.set(config), _workers_ignore_ctrl_c():
+        config = {
+            # one task a worker at a time: the costliest tasks start first and none waits behind another
+            "distributed.scheduler.worker-saturation": 1.0,
+            # Dask's default MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold at 128 KiB: every
+            # image-sized array is then mapped and unmapped anew, 1.5x the CPU time of a run here
+            TRIM_ENVIRON: None,
+        }
+        with dask.config.set(config), workers_ignore_ctrl_c():
             self._cluster = LocalCluster(  # type: ignore[no-untyped-call]
                 n_workers=self.workers,
                 threads_per_worker=1,
@@ -324,6 +272,12 @@ class Sweep:
             ) from None
         mine = code_digest()
         theirs = self._client.run(code_digest, on_error="return")
+        trimmed = self._client.run(trimmed_malloc, on_error="return")
+        if any(v is True for v in trimmed.values()):
+            self.note = (
+                "its workers run with MALLOC_TRIM_THRESHOLD_ set, which costs about 1.5x the CPU time "
+                "here (see docs/sweeps.md)"
+            )
         for worker, got in theirs.items():
             if got != mine:
                 what = f"cannot run oisac ({got})" if isinstance(got, BaseException) else "runs other code"
@@ -403,7 +357,7 @@ class Sweep:
                 task = todo[i]
                 digest = hashlib.sha256(task.key.encode()).hexdigest()[:12]
                 fut = self._client.submit(
-                    _call,
+                    call_task,
                     task.fn,
                     task.args,
                     dict(task.kwargs),
