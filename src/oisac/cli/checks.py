@@ -20,6 +20,7 @@ import numpy as np
 from oisac.errors import InputError
 from oisac.files import MAX_IMAGE_BYTES, check_image, image_size, read_bounded
 from oisac.link.auth import LinkKey
+from oisac.link.layout import ScreenLayout
 
 __all__ = [
     "MAX_LINE_CHARS",
@@ -29,6 +30,7 @@ __all__ = [
     "bounded_lines",
     "check_int",
     "load_key",
+    "load_layout_arg",
     "output_dir",
     "output_file",
     "read_image",
@@ -126,6 +128,20 @@ def load_key(path: Path | None) -> LinkKey | None:
             valid key (the message never shows the key).
     """
     return LinkKey.load(path)
+
+
+def load_layout_arg(path: Path | None) -> ScreenLayout | None:
+    """The layout in the layout file ``path`` (``--layout``), or None (the mode's built-in one).
+
+    Raises:
+        ConfigError: The file cannot be read or is not a valid layout file (one line naming
+            the file and the key).
+    """
+    if path is None:
+        return None
+    from oisac.link.layout_file import load_layout
+
+    return load_layout(path)
 
 
 def read_image(path: Path) -> np.ndarray:

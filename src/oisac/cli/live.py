@@ -20,6 +20,7 @@ from oisac.cli.checks import bounded_lines, check_int
 from oisac.errors import InputError, OisacError
 from oisac.files import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, image_size, read_head
 from oisac.link.auth import LinkKey
+from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -101,17 +102,24 @@ def _window(windowed: bool) -> Any:
     return window
 
 
-def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: LinkKey | None = None) -> int:
+def tx(
+    mode: str,
+    udp_port: int | None = None,
+    windowed: bool = False,
+    key: LinkKey | None = None,
+    layout: ScreenLayout | None = None,
+) -> int:
     """Show frames in a full-screen window for velocities read from stdin or a local UDP port.
 
     Each line (or datagram) is ``v omega`` or a JSON object; bad lines are reported on stderr
     and skipped. Ends at end of input (stdin) or when the window is closed. With ``key``,
     frames are authenticated with clock counters (this machine's clock, in milliseconds).
+    ``layout``: the screen layout (None: the mode's built-in one); its id goes to stderr.
 
     Returns:
         0.
     """
-    renderer = FrameRenderer(mode=mode, key=key, clock=time.time)
+    renderer = FrameRenderer(layout, mode=mode, key=key, clock=time.time)
     limits = VelocityLimits()
     sock = _bind(udp_port)
     try:
@@ -120,6 +128,7 @@ def tx(mode: str, udp_port: int | None = None, windowed: bool = False, key: Link
         if sock is not None:
             sock.close()
         raise
+    print(f"oisac tx: layout id {renderer.layout.layout_id}", file=sys.stderr)
     done = threading.Event()
 
     def feed() -> None:
@@ -193,11 +202,14 @@ def rx(
     max_frames: int | None = None,
     out: TextIO | None = None,
     key: LinkKey | None = None,
+    layout: ScreenLayout | None = None,
 ) -> int:
     """Decode a live camera (an index) or a video file; one JSON line per frame.
 
     With ``key``, only authenticated frames with a fresh clock counter are accepted, so this
-    machine's clock must be synchronised with the transmitter's.
+    machine's clock must be synchronised with the transmitter's. ``layout``: the screen layout
+    (None: the mode's built-in one); in default mode frames of another layout are refused. Each
+    line gives its ``layout_id``.
 
     Returns:
         0, or 2 if the source cannot be opened.
@@ -207,7 +219,7 @@ def rx(
         check_int(max_frames, "--frames", 0)
     intr = load_camera_info(camera) if camera is not None else None
     cap = _open_source(source)
-    receiver = Receiver(mode=mode, intrinsics=intr, key=key, clock=time.time)
+    receiver = Receiver(layout, mode=mode, intrinsics=intr, key=key, clock=time.time)
     cam = intr or CameraIntrinsics.default()
     paper = receiver.mode is Mode.PAPER
     k = 0
@@ -236,6 +248,7 @@ def rx(
                 pose = None if est is None else {"x": est.pose.x, "y": est.pose.y, "gamma": est.pose.gamma}
             record = {
                 "frame": k,
+                "layout_id": receiver.layout.layout_id,
                 "status": result.status,
                 "points": None if result.points is None else np.round(result.points, 3).tolist(),
                 "pose": pose,

@@ -7,298 +7,31 @@ Each command is a typed function returning an exit code, so tests call them dire
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn, TextIO
-
-import cv2
-import numpy as np
+from typing import NoReturn, TextIO
 
 from oisac.cli.checks import (
-    MAX_SEED,
-    LazyBar,
     StageProgress,
     check_int,
     load_key,
+    load_layout_arg,
     output_dir,
     output_file,
-    read_image,
     regular_file,
 )
+from oisac.cli.link import decode, demo, frame, layout, link_bench
 from oisac.cli.run import COLUMN_NAME, run, run_column, tune_ekf
 from oisac.cli.tools import keygen, ros_sim
 from oisac.errors import OisacError
 from oisac.files import one_line
-from oisac.link.auth import DEFAULT_SALT, LinkKey
-from oisac.link.packet import Mode, Packet
-from oisac.link.receiver import Receiver, RxResult
-from oisac.link.transmitter import FrameRenderer
-from oisac.sensing.camera import CameraIntrinsics
-from oisac.sensing.geometry import Mount, RelativePose
-from oisac.sensing.pose import estimate_pose
+from oisac.link.auth import DEFAULT_SALT
+from oisac.link.layout import ScreenLayout
+from oisac.link.packet import Mode
 
-__all__ = ["decode", "demo", "frame", "link_bench", "main"]
-
-
-def _points(arr: np.ndarray | None) -> list[list[float]] | None:
-    return None if arr is None else [[round(float(u), 3), round(float(v), 3)] for u, v in arr]
-
-
-def frame(
-    v: float,
-    omega: float,
-    seq: int,
-    mode: str,
-    output: Path,
-    out: TextIO | None = None,
-    key: LinkKey | None = None,
-) -> int:
-    """Write the screen frame for one packet and print its geometry as JSON.
-
-    Args:
-        v: Leader linear velocity, m/s.
-        omega: Leader angular velocity, rad/s.
-        seq: Sequence number (0..4095; not sent in paper mode).
-        mode: ``paper`` or ``default``.
-        output: PNG file to write.
-        out: Stream for the JSON line.
-        key: Shared key: the frame is authenticated and ``seq`` is its counter.
-
-    Returns:
-        0 on success.
-    """
-    out = out or sys.stdout
-    link_mode = Mode.parse(mode)
-    if key is not None:
-        check_int(seq, "with a key, --seq (the 64-bit frame counter)", 0, 2**64 - 2)
-    if output.suffix.lower() != ".png":
-        raise OisacError(f"output must be a .png file (lossless), got {output}")
-    output_file(output, "-o/--output")
-    renderer = FrameRenderer(mode=link_mode, key=key, counter=max(seq, 0))
-    packet = Packet(v=v, omega=omega, seq=seq if link_mode is Mode.DEFAULT else None)
-    image = renderer.render(packet)
-    try:
-        ok = cv2.imwrite(str(output), image)
-    except cv2.error as err:
-        raise OisacError(f"cannot write {output}: {err}") from None
-    if not ok:
-        raise OisacError(f"cannot write {output}")
-    lay = renderer.layout
-    record = {
-        "file": str(output),
-        "mode": link_mode.value,
-        "screen_px": [lay.width_px, lay.height_px],
-        "screen_m": [lay.width_m, lay.height_m],
-        "points_px": _points(lay.marker_centres_px),
-        "packet": packet.as_dict(),
-    }
-    print(json.dumps(record), file=out)
-    return 0
-
-
-def _result_record(name: str, result: RxResult, pose: RelativePose | None) -> dict[str, Any]:
-    return {
-        "file": name,
-        "status": result.status,
-        "points": _points(result.points),
-        "packet": None if result.packet is None else result.packet.as_json(),
-        "pose": None if pose is None else {"x": pose.x, "y": pose.y, "gamma": pose.gamma},
-        "reason": result.reason,
-        "tracked": result.tracked,
-        "timings_ms": {k: round(v * 1e3, 3) for k, v in result.timings.items()},
-    }
-
-
-def _error_record(name: str, message: str) -> str:
-    return json.dumps(
-        {"file": name, "status": "error", "message": message, "points": None, "packet": None, "pose": None}
-    )
-
-
-def decode(
-    images: Sequence[Path],
-    mode: str,
-    camera: Path | None,
-    out: TextIO | None = None,
-    key: LinkKey | None = None,
-) -> int:
-    """Decode image files in order, as frames of one video, one JSON line each.
-
-    Each image must be a PNG, JPEG, BMP, TIFF, WebP or PNM file of at most 64 MiB and
-    4096 x 4096 pixels (checked from its header before decoding); a file that is not gets an
-    ``error`` line, and a one-line message on stderr.
-
-    Args:
-        images: Image files.
-        mode: ``paper`` or ``default``.
-        camera: Optional OpenCV or ROS camera_info YAML file.
-        out: Stream for the JSON lines.
-        key: Shared key: only authenticated, fresh packets are accepted.
-
-    Returns:
-        0 if every file was read, 1 if some could not be.
-    """
-    out = out or sys.stdout
-    intrinsics = None
-    if camera is not None:
-        from oisac.sensing.camera import load_camera_info
-
-        intrinsics = load_camera_info(camera)
-    receiver = Receiver(mode=mode, intrinsics=intrinsics, key=key)
-    cam = intrinsics or CameraIntrinsics.default()
-    paper = receiver.mode is Mode.PAPER
-    code = 0
-    lay = receiver.layout
-    warned = False
-    for path in images:
-        try:
-            image = read_image(path)
-            result = receiver.receive(image)
-        except OisacError as err:
-            why = one_line(str(err))
-            print(_error_record(str(path), why), file=out)
-            named = why if str(path) in why else f"{path}: {why}"
-            print(f"oisac: decode: {one_line(named)}", file=sys.stderr)
-            code = 1
-            continue
-        pose = None
-        # a screen frame itself (`oisac frame`'s output) has no camera, so no pose to speak of
-        screen_frame = camera is None and tuple(image.shape[:2]) == (lay.height_px, lay.width_px)
-        if result.points is not None and not screen_frame:
-            ideal = cam.undistort_points(result.points)
-            est = estimate_pose(ideal, cam, lay, Mount(), method="paper" if paper else "planar")
-            pose = None if est is None else est.pose
-        record = _result_record(str(path), result, pose)
-        if screen_frame:
-            record["note"] = note = "a screen frame, not a camera image: no pose"
-            if not warned:
-                print(f"oisac: decode: {path} is {note}", file=sys.stderr)
-                warned = True
-        print(json.dumps(record), file=out)
-    return code
-
-
-def link_bench(
-    frames: int,
-    out_dir: Path,
-    seed: int,
-    workers: int,
-    distances: Sequence[float] | None = None,
-    angles: Sequence[float] | None = None,
-    out: TextIO | None = None,
-    camera_preset: str = "standard",
-    scheduler: str | None = None,
-    resume: bool = False,
-) -> int:
-    """Measure the link tables and write ``link_bench.json``, ``link_bench.png``, ``link_bench.md``.
-
-    The points run on the sweep engine (``scheduler``: a running Dask cluster's, default
-    ``$DASK_SCHEDULER_ADDRESS``; else ``workers`` local processes), each kept in
-    ``out_dir/sweep-store/link-bench`` as it finishes; ``resume`` loads those instead of measuring
-    them.
-
-    Returns:
-        0 on success, 130 if interrupted (points finished so far are kept).
-
-    Raises:
-        InputError: A bad argument or an unreachable scheduler (before anything is measured).
-    """
-    out = out or sys.stdout
-    from oisac.experiments import link_bench as lb
-    from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep
-    from oisac.sim.presets import preset
-
-    check_int(frames, "--frames", 1)
-    check_int(seed, "--seed", 0, MAX_SEED)
-    check_int(workers, "--workers", 1, 1024)
-    cam_preset = preset(camera_preset)
-    dist = tuple(distances) if distances else lb.DEFAULT_DISTANCES
-    ang = tuple(angles) if angles else lb.DEFAULT_ANGLES
-    n_points = len(lb.check_points(frames, dist, ang, ("paper", "default")))
-    engine = Sweep.from_args(workers, scheduler)
-    output_dir(out_dir)
-    json_path = out_dir / "link_bench.json"
-    with engine, LazyBar(total=n_points, unit="point", desc="link-bench") as bar:
-        print(engine.describe(), file=sys.stderr)
-        store = ResultStore(out_dir / STORE_DIR / "link-bench", resume=resume)
-        try:
-            points = lb.run_link_bench(
-                frames,
-                dist,
-                ang,
-                seed=seed,
-                workers=engine,
-                json_path=json_path,
-                progress=lambda _frames: bar.update(1),
-                camera_preset=cam_preset,
-                store=store,
-            )
-        except KeyboardInterrupt:
-            bar.close()
-            kept = len(store)
-            print(
-                f"interrupted; {kept} finished point{'s' * (kept != 1)} kept in {store.directory} "
-                "(--resume goes on from there)",
-                file=sys.stderr,
-            )
-            return 130
-    table = lb.format_table(points)
-    (out_dir / "link_bench.md").write_text(table)
-    lb.plot_link_bench(points, out_dir / "link_bench.png")
-    print(table, file=out)
-    print(f"wrote {json_path}, {out_dir / 'link_bench.png'}, {out_dir / 'link_bench.md'}", file=out)
-    return 0
-
-
-def demo(
-    out_dir: Path,
-    frames: int,
-    seed: int,
-    workers: int,
-    out: TextIO | None = None,
-    scheduler: str | None = None,
-) -> int:
-    """A quick look: one frame through camera model and receiver per mode, then a 6-point link table."""
-    out = out or sys.stdout
-    from oisac.sensing.geometry import RelativePose
-    from oisac.sim.camera_model import CameraEffects, CameraModel
-
-    check_int(frames, "--frames", 1)
-    check_int(seed, "--seed", 0, MAX_SEED)
-    check_int(workers, "--workers", 1, 1024)
-    output_dir(out_dir)
-    rng = np.random.default_rng(seed)
-    for mode in ("paper", "default"):
-        renderer = FrameRenderer(mode=mode)
-        sent = Packet(v=0.25, omega=-0.05, seq=42 if mode == "default" else None)
-        screen = renderer.render(sent)
-        shot = CameraModel(rng, layout=renderer.layout).capture(
-            screen, RelativePose.from_screen_distance(1.2, math.radians(20)), CameraEffects()
-        )
-        cv2.imwrite(str(out_dir / f"demo_{mode}_screen.png"), screen)
-        cv2.imwrite(str(out_dir / f"demo_{mode}_camera.png"), shot.image)
-        result = Receiver(mode=mode).receive(shot.image)
-        err = None if result.points is None else float(np.abs(result.points - shot.points).max())
-        got = None if result.packet is None else _rounded(result.packet.as_dict())
-        print(
-            f"[{mode}] sent {sent.as_dict()} at 1.2 m, 20 deg -> {result.status} {got}; "
-            f"point error {err if err is None else round(err, 3)} px; "
-            f"{result.timings['total'] * 1e3:.2f} ms",
-            file=out,
-        )
-    # a quick table: three distances and two view angles (`oisac link-bench` measures them all)
-    return link_bench(
-        frames, out_dir, seed, workers, (0.5, 1.0, 2.0), (0.0, 40.0), out=out, scheduler=scheduler
-    )
-
-
-def _rounded(values: dict[str, Any]) -> dict[str, Any]:
-    """A packet's values as printed: floats to 4 decimals."""
-    return {k: round(v, 4) if isinstance(v, float) else v for k, v in values.items()}
+__all__ = ["decode", "demo", "experiments", "frame", "keygen", "layout", "link_bench", "main"]
 
 
 def experiments(
@@ -309,12 +42,14 @@ def experiments(
     scheduler: str | None = None,
     resume: bool = False,
     trials: int | None = None,
+    layout: ScreenLayout | None = None,
 ) -> int:
     """Run every scenario for both followers and write the report (the main job).
 
     Every run is a task of the sweep engine (see :func:`link_bench`), kept in
     ``out_dir/sweep-store/experiments``; ``resume`` loads those instead of running them again. ``trials``:
-    Monte Carlo trials per braking level and per scenario and follower.
+    Monte Carlo trials per braking level and per scenario and follower. ``layout``: the default
+    mode's screen layout in the link tables (None: the built-in one).
 
     Returns:
         0 on success, 130 if interrupted (finished runs are kept, finished stages in ``metrics.json``).
@@ -332,7 +67,9 @@ def experiments(
     try:
         with engine:
             print(engine.describe(), file=sys.stderr)
-            metrics = run_experiments(out_dir, quick, engine, progress, trials=trials, resume=resume)
+            metrics = run_experiments(
+                out_dir, quick, engine, progress, trials=trials, resume=resume, layout=layout
+            )
     except KeyboardInterrupt:
         progress.close()
         store = out_dir / STORE_DIR / "experiments"
@@ -406,6 +143,17 @@ def _add_mode(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_layout(parser: argparse.ArgumentParser, what: str = "") -> None:
+    """The ``--layout FILE`` option: a screen layout file (``oisac layout`` writes one)."""
+    parser.add_argument(
+        "--layout",
+        type=Path,
+        metavar="FILE",
+        help=f"screen layout TOML file (`oisac layout` writes one){what}; default: the mode's built-in; "
+        "both robots must hold the same",
+    )
+
+
 def _add_sweep(parser: argparse.ArgumentParser, resume: bool) -> None:
     """The sweep engine's options: ``--workers``, ``--scheduler`` and (``resume``) ``--resume``."""
     parser.add_argument(
@@ -436,6 +184,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--omega", type=float, required=True, help="angular velocity, rad/s")
     f.add_argument("--seq", type=int, default=0, help="sequence number 0..4095 (default mode)")
     _add_mode(f)
+    _add_layout(f)
     f.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
     f.add_argument(
         "--key-file",
@@ -446,6 +195,7 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("decode", help="decode camera images (in order, as one video)")
     d.add_argument("images", nargs="+", type=Path, help="camera images, decoded in order as one video")
     _add_mode(d)
+    _add_layout(d)
     d.add_argument("--camera", type=Path, help="OpenCV or ROS camera_info YAML")
     d.add_argument("--key-file", type=Path, help="shared key file (see keygen); default $OISAC_KEY")
 
@@ -468,12 +218,14 @@ def _parser() -> argparse.ArgumentParser:
                 metavar="standard|kinect",
                 help="per-frame camera effects (default standard; kinect: fitted to the paper's Kinect)",
             )
+            _add_layout(b, " for the default mode (paper mode keeps the paper's)")
     e = sub.add_parser(
         "experiments", help="every scenario, both followers: report, plots, metrics (the main job)"
     )
     e.add_argument("--out", type=Path, default=Path("out"), help="output folder (default ./out)")
     e.add_argument("--quick", action="store_true", help="a faster, smaller pass")
     _add_sweep(e, resume=True)
+    _add_layout(e, " for the link tables' default mode")
     e.add_argument(
         "--trials",
         type=int,
@@ -484,6 +236,7 @@ def _parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tx", help="show frames full-screen for velocities on stdin or a UDP port")
     _add_mode(t)
+    _add_layout(t)
     t.add_argument("--udp", type=int, help="read 'v omega' datagrams on 127.0.0.1:PORT instead of stdin")
     t.add_argument("--windowed", action="store_true", help="a normal window instead of full screen")
     t.add_argument(
@@ -493,11 +246,25 @@ def _parser() -> argparse.ArgumentParser:
     x = sub.add_parser("rx", help="decode a live camera or a video file, JSON lines")
     x.add_argument("--camera", dest="source", required=True, help="camera index (0, 1, ...) or video file")
     _add_mode(x)
+    _add_layout(x)
     x.add_argument("--camera-info", type=Path, help="OpenCV or ROS camera_info YAML")
     x.add_argument("--frames", type=int, help="stop after this many frames")
     x.add_argument(
         "--key-file", type=Path, help="shared key: accept only authenticated frames; default $OISAC_KEY"
     )
+
+    lo = sub.add_parser(
+        "layout",
+        help="write a mode's built-in screen layout as a TOML file to start from, or check one",
+        description="Write the built-in screen layout of --mode as a TOML layout file (every key, with "
+        "its range checked on reading; edit it, then give it to frame, decode, tx, rx, link-bench and "
+        "experiments with --layout, and to the ROS nodes as ~layout), or --check a file and print its "
+        "layout id. Both robots must hold the same layout: in default mode a receiver with another "
+        "layout refuses every packet; paper mode has no check.",
+    )
+    _add_mode(lo)
+    lo.add_argument("-o", "--output", type=Path, help="TOML file to write (default: print it)")
+    lo.add_argument("--check", type=Path, metavar="FILE", help="read and check a layout file, print its id")
 
     eb = sub.add_parser("export-bag", help="a run's CSV log as a ROS 1 bag, or a ROS 2 bag (no ROS needed)")
     eb.add_argument("log", type=Path, help="CSV written by oisac run / experiments")
@@ -570,10 +337,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``oisac`` console script."""
     args = _parser().parse_args(argv)
     try:
+        if args.command == "layout":
+            return layout(args.mode, args.output, args.check)
+        lay = load_layout_arg(getattr(args, "layout", None))
         if args.command == "frame":
-            return frame(args.v, args.omega, args.seq, args.mode, args.output, key=load_key(args.key_file))
+            key = load_key(args.key_file)
+            return frame(args.v, args.omega, args.seq, args.mode, args.output, key=key, layout=lay)
         if args.command == "decode":
-            return decode(args.images, args.mode, args.camera, key=load_key(args.key_file))
+            return decode(args.images, args.mode, args.camera, key=load_key(args.key_file), layout=lay)
         if args.command == "link-bench":
             return link_bench(
                 args.frames,
@@ -585,18 +356,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 camera_preset=args.camera_preset,
                 scheduler=args.scheduler,
                 resume=args.resume,
+                layout=lay,
             )
         if args.command == "experiments":
             return experiments(
-                args.out, args.quick, args.workers, None, args.scheduler, args.resume, args.trials
+                args.out, args.quick, args.workers, None, args.scheduler, args.resume, args.trials, lay
             )
         if args.command in ("tx", "rx"):
             from oisac.cli import live
 
             key = load_key(args.key_file)
             if args.command == "tx":
-                return live.tx(args.mode, args.udp, args.windowed, key=key)
-            return live.rx(args.source, args.mode, args.camera_info, args.frames, key=key)
+                return live.tx(args.mode, args.udp, args.windowed, key=key, layout=lay)
+            return live.rx(args.source, args.mode, args.camera_info, args.frames, key=key, layout=lay)
         if args.command == "export-bag":
             return _export_bag(args.log, args.out, args.output, args.ros2, args.storage)
         if args.command == "ros-sim":

@@ -24,6 +24,7 @@ from oisac.errors import InputError
 from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.files import write_text_atomic
 from oisac.link.codec import DEFAULT_VALUE_BITS, PAPER_VALUE_BITS
+from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -38,6 +39,8 @@ __all__ = [
     "LinkPoint",
     "check_points",
     "format_table",
+    "layout_json",
+    "link_tables",
     "plot_link_bench",
     "run_link_bench",
     "run_point",
@@ -139,6 +142,7 @@ def run_point(
     frames: int,
     seed: Sequence[int],
     camera_preset: str | CameraPreset = "standard",
+    layout: ScreenLayout | None = None,
 ) -> LinkPoint:
     """Measure one table point.
 
@@ -150,6 +154,8 @@ def run_point(
         frames: Number of frames.
         seed: Entropy for this point's ``numpy.random.SeedSequence``.
         camera_preset: Camera preset (or its name) that draws each frame's effects.
+        layout: The screen layout of renderer, camera model and receiver (None: the mode's
+            built-in one).
 
     Returns:
         The measured point.
@@ -161,10 +167,10 @@ def run_point(
     cam_preset = _preset(camera_preset)
     rng = np.random.default_rng(np.random.SeedSequence(list(seed)))
     limits = VelocityLimits()
-    renderer = FrameRenderer(mode=link_mode, limits=limits)
+    renderer = FrameRenderer(layout, mode=link_mode, limits=limits)
     bank = BackgroundBank(rng)
     camera = CameraModel(rng, layout=renderer.layout, backgrounds=bank)
-    receiver = Receiver(mode=link_mode, limits=limits)
+    receiver = Receiver(renderer.layout, mode=link_mode, limits=limits)
     screen = np.empty((renderer.layout.height_px, renderer.layout.width_px), dtype=np.uint8)
     in_view = lost = wrong = 0
     errors: list[float] = []  # one per detection
@@ -256,6 +262,7 @@ def run_link_bench(
     progress: Callable[[int], object] | None = None,
     camera_preset: str | CameraPreset = "standard",
     store: ResultStore | None = None,
+    layout: ScreenLayout | None = None,
 ) -> list[LinkPoint]:
     """Run every table point on the sweep engine; the JSON file is rewritten after each finished point.
 
@@ -272,6 +279,9 @@ def run_link_bench(
         camera_preset: Camera preset (or its name, ``standard`` or ``kinect``) for every point;
             its name enters the point seeds unless it is ``standard``.
         store: Where each finished point is kept (and looked for first, when resuming).
+        layout: The default mode's screen layout (None: the built-in one); the paper mode keeps
+            the paper's layout. A layout enters the points' task keys (not their seeds: every
+            layout sees the same draws), so a store holds the points of several layouts apart.
 
     Returns:
         Points in table order (by table, mode, distance/angle).
@@ -283,14 +293,17 @@ def run_link_bench(
     tasks = []
     for t in points:
         point_seed = _point_seed(seed, t, cam_preset.name)
-        kwargs = {"frames": frames, "seed": point_seed, "camera_preset": cam_preset}
+        kwargs: dict[str, Any] = {"frames": frames, "seed": point_seed, "camera_preset": cam_preset}
+        if layout is not None and t[1] == Mode.DEFAULT.value:  # the built-in layout keeps its keys
+            kwargs["layout"] = layout
         tasks.append(Task(task_key(run_point, t, kwargs), run_point, t, kwargs))
     done: dict[tuple[str, str, float, float], LinkPoint] = {}
 
     def record(index: int, point: LinkPoint) -> None:
         done[points[index]] = point
         if json_path is not None:
-            _write_json_atomic(json_path, results_json(sorted_points(done), frames, seed, cam_preset.name))
+            found = results_json(sorted_points(done), frames, seed, cam_preset.name, layout)
+            _write_json_atomic(json_path, found)
         if progress is not None:
             progress(frames)
 
@@ -299,19 +312,57 @@ def run_link_bench(
     return sorted_points(done)
 
 
+def layout_json(layout: ScreenLayout | None) -> dict[str, Any]:
+    """``{"layout": {"id": ..., fields...}}`` for a layout given, ``{}`` for the built-in one."""
+    return {} if layout is None else {"layout": {"id": layout.layout_id, **asdict(layout)}}
+
+
+def link_tables(
+    plot: Path,
+    quick: bool,
+    workers: int | Sweep,
+    stage: Callable[[str, int], Callable[[int], object]],
+    store: ResultStore | None,
+    layout: ScreenLayout | None = None,
+) -> tuple[list[LinkPoint], dict[str, Any]]:
+    """The main job's link tables: 200 frames a point (30 when ``quick``), both modes, plotted.
+
+    Args:
+        plot: The PNG to plot them to.
+        quick: The smoke pass's fewer frames.
+        workers: Local worker processes, or a running sweep engine.
+        stage: Makes the progress callback from a stage's name and its frames in all.
+        store: Where each finished point is kept.
+        layout: The default mode's layout (None: the built-in one).
+
+    Returns:
+        The points, and the metrics' ``link`` entry.
+    """
+    frames = 30 if quick else 200
+    step = stage("link tables", frames * 2 * (len(DEFAULT_DISTANCES) + len(DEFAULT_ANGLES)))
+    points = run_link_bench(frames, workers=workers, progress=step, store=store, layout=layout)
+    plot_link_bench(points, plot)
+    return points, {"frames_per_point": frames, "points": [asdict(p) for p in points], **layout_json(layout)}
+
+
 def sorted_points(done: dict[tuple[str, str, float, float], LinkPoint]) -> list[LinkPoint]:
     """Points ordered by table, mode, distance, angle."""
     return [done[k] for k in sorted(done)]
 
 
 def results_json(
-    points: Sequence[LinkPoint], frames: int, seed: int, camera_preset: str = "standard"
+    points: Sequence[LinkPoint],
+    frames: int,
+    seed: int,
+    camera_preset: str = "standard",
+    layout: ScreenLayout | None = None,
 ) -> dict[str, Any]:
-    """JSON-ready results with the paper's reference tables."""
+    """JSON-ready results with the paper's reference tables (and ``layout``'s fields and id, if given)."""
     return {
         "frames_per_point": frames,
         "seed": seed,
         "camera_preset": camera_preset,
+        **layout_json(layout),
         "paper_table_i": {str(k): v for k, v in PAPER_TABLE_I.items()},
         "paper_table_ii": {str(k): v for k, v in PAPER_TABLE_II.items()},
         "points": [asdict(p) for p in points],

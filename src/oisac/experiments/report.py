@@ -25,6 +25,7 @@ from oisac.experiments.plots import plot_braking, plot_run_pair
 from oisac.experiments.report_io import _atomic_json, _machine, json_ready, trials_section, write_log_csv
 from oisac.experiments.security import forgery_campaign
 from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep, Task, engine_for, task_key
+from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import MAX_KEYED_DECODES
 from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog
@@ -62,6 +63,7 @@ def run_experiments(
     progress: Progress | None = None,
     trials: int | None = None,
     resume: bool = False,
+    layout: ScreenLayout | None = None,
 ) -> dict[str, Any]:
     """Run every experiment and write the report; returns the metrics.
 
@@ -77,10 +79,11 @@ def run_experiments(
         trials: Monte Carlo trials (>= 2) per braking level and per scenario and follower,
             summarised by mean, standard deviation and 95% t-interval; None: the default pass.
         resume: Load the runs an interrupted pass into ``out`` finished instead of running them.
+        layout: The link tables' default-mode layout (None: built-in; formation runs keep theirs).
     """
     with engine_for(workers) as engine:
         store = ResultStore(out / STORE_DIR / "experiments", resume=resume)
-        return _run_experiments(out, quick, engine, store, progress, trials)
+        return _run_experiments(out, quick, engine, store, progress, trials, layout)
 
 
 def _run_experiments(
@@ -90,6 +93,7 @@ def _run_experiments(
     store: ResultStore,
     progress: Progress | None,
     trials: int | None,
+    layout: ScreenLayout | None = None,
 ) -> dict[str, Any]:
     workers = engine
     out.mkdir(parents=True, exist_ok=True)
@@ -246,11 +250,7 @@ def _run_experiments(
     _atomic_json(mpath, metrics)
 
     # link tables, fewer frames than the full link bench
-    frames = 30 if quick else 200
-    link_step = stage("link tables", frames * 2 * (len(lb.DEFAULT_DISTANCES) + len(lb.DEFAULT_ANGLES)))
-    points = lb.run_link_bench(frames, workers=workers, progress=link_step, store=store)
-    lb.plot_link_bench(points, out / "link_tables.png")
-    metrics["link"] = {"frames_per_point": frames, "points": [asdict(p) for p in points]}
+    points, metrics["link"] = lb.link_tables(out / "link_tables.png", quick, workers, stage, store, layout)
     metrics["headline"] = headline(metrics)
     metrics["goals"] = goals(metrics)
     metrics["elapsed_s"] = time.perf_counter() - t0

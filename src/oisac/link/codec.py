@@ -5,12 +5,21 @@ Default mode: a 40-bit payload ``[version:2][auth:1][relay:1][seq:12][v:10][omeg
 relay flag set, a follower's relay of the column's leader
 ``[version:2][auth:1][relay:1][seq:12][v:10][a_v:2][age:7][hops:3][reserved:2]`` (age in
 :data:`~oisac.link.packet.RELAY_AGE_STEP` units, rounded up), then a 24-bit
-check (CRC-24 now; the field a truncated MAC will fill when a key is configured),
-Reed-Solomon RS(12, 8) over bytes, 96 coded bits. A corrupted frame is rejected unless it
-happens to pass both the Reed-Solomon decoder and the CRC.
+check (CRC-24, or with a key the truncated MAC), Reed-Solomon RS(12, 8) over bytes, 96 coded
+bits. A corrupted frame is rejected unless it happens to pass both the Reed-Solomon decoder and
+the check.
+
+The screen layout is covered too, at no cost in bits: the check field is sent XORed with the
+layout's :attr:`~oisac.link.layout.ScreenLayout.check_mask` (its id XOR the default layout's).
+A receiver holding a layout with another id computes a check that differs from the one sent by
+the XOR of the two masks, on every packet, so it refuses them all (``crc mismatch``, or
+``authentication failed`` with a key) instead of reading a frame laid out otherwise. The
+default layout's mask is zero: its packets are exactly those of a check without a layout.
 
 Paper mode: 8-bit levels of v and omega; each high-nibble bit sent 5 times, each low-nibble
-bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is rejected.
+bit 3 times (32 coded bits per value), decoded by majority vote. Nothing is rejected, and
+nothing checks the layout: a paper-mode receiver with another layout reads whatever its cells
+give.
 """
 
 from __future__ import annotations
@@ -61,6 +70,16 @@ _REPEATS = (5, 5, 5, 5, 3, 3, 3, 3)  # per bit of an 8-bit level, high bit first
 PAPER_CODED_BITS = 2 * sum(_REPEATS)
 
 _RS = reedsolo.RSCodec(_PARITY_BYTES, nsize=DEFAULT_CODED_BYTES)
+_NO_MASK = bytes(_CHECK_BYTES)
+
+
+def _masked(check: bytes, mask: bytes | None) -> bytes:
+    """The check field XORed with a layout's mask (``None``: the default layout's, zero)."""
+    if mask is None or mask == _NO_MASK:
+        return check
+    if len(mask) != _CHECK_BYTES:
+        raise InputError(f"a layout mask has {_CHECK_BYTES} bytes, got {len(mask)}")
+    return bytes(a ^ b for a, b in zip(check, mask, strict=True))
 
 
 def _accel_code(state: int) -> int:
@@ -97,7 +116,11 @@ def _payload(packet: Packet, limits: VelocityLimits, authenticated: bool = False
 
 
 def encode_default(
-    packet: Packet, limits: VelocityLimits, key: LinkKey | None = None, counter: int | None = None
+    packet: Packet,
+    limits: VelocityLimits,
+    key: LinkKey | None = None,
+    counter: int | None = None,
+    layout_mask: bytes | None = None,
 ) -> np.ndarray:
     """Encode a default-mode packet.
 
@@ -107,6 +130,9 @@ def encode_default(
         key: With a key, the check field is the truncated MAC over the payload and
             ``counter``, and ``seq`` is replaced by the counter's low 12 bits.
         counter: The leader's frame counter (required with ``key``).
+        layout_mask: The screen layout's
+            :attr:`~oisac.link.layout.ScreenLayout.check_mask` (3 bytes), XORed into the check
+            field; None for the default layout (nothing changes).
 
     Returns:
         (96,) uint8 array of coded bits, byte-major, most significant bit first.
@@ -119,7 +145,7 @@ def encode_default(
             raise InputError("an authenticated packet needs a non-negative counter")
         payload = _payload(replace(packet, seq=counter % SEQ_MODULUS), limits, authenticated=True)
         check = key.tag(payload, counter)
-    info = payload + check
+    info = payload + _masked(check, layout_mask)
     coded = bytes(_RS.encode(info))
     return np.unpackbits(np.frombuffer(coded, dtype=np.uint8))
 
@@ -129,6 +155,7 @@ def decode_default(
     byte_confidence: np.ndarray | None,
     limits: VelocityLimits,
     verifier: FreshnessVerifier | None = None,
+    layout_mask: bytes | None = None,
 ) -> Packet:
     """Decode 96 coded bits; on failure retry with the least confident bytes erased.
 
@@ -138,6 +165,9 @@ def decode_default(
         limits: Velocity range of the quantiser.
         verifier: With a key configured: only authenticated packets with a newer counter
             pass (the verifier then advances); without one, only CRC-checked packets.
+        layout_mask: This receiver's layout's
+            :attr:`~oisac.link.layout.ScreenLayout.check_mask`, or None for the default
+            layout: a packet sent with another layout's mask fails the check.
 
     Returns:
         The decoded packet.
@@ -157,7 +187,7 @@ def decode_default(
             info = bytes(_RS.decode(coded, erase_pos=erasures or None)[0])
         except reedsolo.ReedSolomonError:
             continue
-        payload, check = info[:_PAYLOAD_BYTES], info[_PAYLOAD_BYTES:]
+        payload, check = info[:_PAYLOAD_BYTES], _masked(info[_PAYLOAD_BYTES:], layout_mask)
         authenticated = bool(payload[0] & 0b00100000)  # the auth flag after the 2 version bits
         if verifier is None:
             if authenticated:

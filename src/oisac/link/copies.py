@@ -44,6 +44,7 @@ class CopyDecoder:
         self.limits = limits
         self.verifier = verifier
         self.modem = CellModem(layout.cells_x, layout.cells_y)
+        self._mask = layout.check_mask  # the layout's id, folded into the packet's check
         self._older: np.ndarray | None = None  # cells of the last decoded packet, all copies
         self._bands = np.repeat(np.arange(layout.rows_total) // 2, layout.cells_x)  # two rows a band
 
@@ -78,7 +79,7 @@ class CopyDecoder:
             budget[0] -= 1
             t = time.perf_counter()
             try:
-                packet = decode_default(bits, confidence, self.limits, self.verifier)
+                packet = decode_default(bits, confidence, self.limits, self.verifier, self._mask)
             except DecodeError as err:
                 reason = str(err)
                 continue

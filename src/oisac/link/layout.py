@@ -20,20 +20,99 @@ edges (one bar between A and C, and between B and D): the long edges hold none, 
 matrix fills the whole height between the markers' columns. The matrix holds the packet twice,
 one copy above the other: a camera frame torn across a display refresh (rolling shutter) still
 has one whole copy from one screen frame.
+
+Each layout has a :attr:`~ScreenLayout.layout_id`: six hex digits of a SHA-256 digest of its
+fields, which both robots can compare. In default mode the packet's check field (the CRC-24, or
+the MAC with a key) is sent XORed with :attr:`~ScreenLayout.check_mask`, so a receiver holding
+another layout refuses every packet instead of misreading it; the default layout's mask is zero,
+so its packets are those of a check without a layout. Paper mode has no check, so nothing there
+tells two layouts apart. Layouts are read from and written to TOML files by
+:mod:`oisac.link.layout_file`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
-from dataclasses import dataclass
-from functools import cached_property
+from dataclasses import dataclass, fields
+from functools import cached_property, lru_cache
 
 import numpy as np
 
 from oisac.errors import InputError
 from oisac.link.packet import Mode
 
-__all__ = ["ScreenLayout"]
+__all__ = ["CODEWORD_CELLS", "FIELD_RANGES", "LAYOUT_ID_DIGITS", "LayoutError", "ScreenLayout", "check_field"]
+
+#: Every field's kind and range: ``(int or float, least, greatest)``, in pixels, metres or counts.
+FIELD_RANGES: dict[str, tuple[type, float, float]] = {
+    "width_px": (int, 64, 16384),
+    "height_px": (int, 64, 16384),
+    "width_m": (float, 0.01, 10.0),
+    "height_m": (float, 0.01, 10.0),
+    "l1_m": (float, 0.001, 10.0),
+    "l2_m": (float, 0.001, 10.0),
+    "marker_modules": (int, 5, 12),
+    "marker_w_px": (int, 5, 16384),
+    "marker_h_px": (int, 5, 16384),
+    "stripes_long": (int, 0, 63),
+    "stripes_short": (int, 1, 63),
+    "band_px": (int, 1, 16384),
+    "quiet_modules": (float, 0.0, 10.0),
+    "cells_x": (int, 4, 96),
+    "cells_y": (int, 2, 96),
+    "copies": (int, 1, 8),
+}
+#: Hex digits of a layout id (24 bits: the width of the default mode's check field).
+LAYOUT_ID_DIGITS = 6
+#: Cells of one copy of the default mode's codeword (RS(12, 8) over bytes: 96 coded bits).
+CODEWORD_CELLS = 96
+_ID_DOMAIN = "oisac-layout-v1"
+
+
+class LayoutError(InputError):
+    """A layout's fields are wrong; :attr:`detail` says how without naming the class.
+
+    Args:
+        detail: What is wrong, starting with the field's name where there is one.
+    """
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(f"ScreenLayout: {detail}")
+        self.detail = detail
+
+
+def check_field(name: str, value: object) -> int | float:
+    """``value`` as the field ``name`` holds it (an int, or a float) if its kind and range are right.
+
+    An integer is taken for a float field (``quiet_modules = 1``); a bool, a string or a float
+    for an integer field is not.
+
+    Raises:
+        InputError: An unknown field, a wrong kind or a value out of range; the message starts
+            with the field's name.
+    """
+    if name not in FIELD_RANGES:
+        raise InputError(f"{name}: not a layout field (one of {', '.join(FIELD_RANGES)})")
+    kind, lo, hi = FIELD_RANGES[name]
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{name} must be an integer in [{lo:g}, {hi:g}], got {value!r}")
+        if not lo <= value <= hi:
+            raise InputError(f"{name} must be an integer in [{lo:g}, {hi:g}], got {value}")
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{name} must be a number in [{lo:g}, {hi:g}], got {value!r}")
+    number = float(value)
+    if not (math.isfinite(number) and lo <= number <= hi):
+        raise InputError(f"{name} must be a number in [{lo:g}, {hi:g}], got {number!r}")
+    return number
+
+
+@lru_cache(maxsize=1)
+def _default_id() -> int:
+    """The default layout's id as a number (its check mask is zero)."""
+    return int(ScreenLayout().layout_id, 16)
 
 
 @dataclass(frozen=True)
@@ -100,36 +179,63 @@ class ScreenLayout:
         return cls.paper() if Mode.parse(mode) is Mode.PAPER else cls()
 
     def __post_init__(self) -> None:
-        positive = ("width_px", "height_px", "marker_w_px", "marker_h_px", "band_px")
-        for name in (*positive, "cells_x", "cells_y", "copies"):
-            if int(getattr(self, name)) <= 0:
-                raise InputError(f"ScreenLayout.{name} must be positive, got {getattr(self, name)}")
-        for name in ("width_m", "height_m", "l1_m", "l2_m"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value) or value <= 0:
-                raise InputError(f"ScreenLayout.{name} must be a positive length, got {value}")
-        if self.marker_modules < 5:
-            raise InputError("ScreenLayout.marker_modules must be at least 5")
-        if self.stripes_short < 1 or self.stripes_short % 2 == 0:
-            raise InputError(f"ScreenLayout.stripes_short must be odd and positive, got {self.stripes_short}")
+        try:
+            for f in fields(self):
+                object.__setattr__(self, f.name, check_field(f.name, getattr(self, f.name)))
+            self._check_geometry()
+        except InputError as err:
+            raise LayoutError(str(err)) from None
+
+    def _check_geometry(self) -> None:
+        """What the fields' ranges alone do not say: odd stripe counts, the grid, the fit."""
+        if self.stripes_short % 2 == 0:
+            raise InputError(f"stripes_short must be odd, got {self.stripes_short}")
         if self.stripes_long != 0 and (self.stripes_long < 3 or self.stripes_long % 2 == 0):
+            raise InputError(f"stripes_long must be 0 or odd and at least 3, got {self.stripes_long}")
+        if self.cells_x % 4 or self.cells_y % 2 or self.cells_x * self.cells_y != CODEWORD_CELLS:
             raise InputError(
-                f"ScreenLayout.stripes_long must be 0 or odd and at least 3, got {self.stripes_long}"
+                f"cells_x x cells_y must be {CODEWORD_CELLS} cells (the codeword's bits), cells_x a "
+                f"multiple of 4 and cells_y of 2 (a byte a 4 x 2 block), got {self.cells_x} x {self.cells_y}"
             )
-        if not 0.0 <= float(self.quiet_modules) <= 10.0:
-            raise InputError(f"ScreenLayout.quiet_modules must be in [0, 10], got {self.quiet_modules}")
         if abs(self.pitch_x_m / self.pitch_y_m - 1.0) > 0.02:
-            raise InputError("ScreenLayout: pixels must be square (width_m/width_px = height_m/height_px)")
+            raise InputError(
+                "pixels must be square: width_m/width_px and height_m/height_px differ by over 2% "
+                f"({self.pitch_x_m * 1e6:.1f} and {self.pitch_y_m * 1e6:.1f} um)"
+            )
         a = self.marker_centres_px[0]
         qx, qy = self.quiet_modules * self.module_x_px, self.quiet_modules * self.module_y_px
         if a[0] - self.marker_w_px / 2 < qx - 0.5 or a[1] - self.marker_h_px / 2 < qy - 0.5:
             raise InputError(
-                f"ScreenLayout: markers of {self.marker_w_px}x{self.marker_h_px} px at L1={self.l1_m} m, "
-                f"L2={self.l2_m} m with a quiet zone of {self.quiet_modules} modules do not fit on the panel"
+                f"markers do not fit on the panel: marker_w_px x marker_h_px = {self.marker_w_px} x "
+                f"{self.marker_h_px} at l1_m = {self.l1_m}, l2_m = {self.l2_m} with quiet_modules = "
+                f"{self.quiet_modules} on {self.width_m} x {self.height_m} m"
             )
+        if self.stripes_long and self.band_px / 2 + self.module_y_px > self.l2_m / self.pitch_y_m / 2:
+            raise InputError(f"band_px = {self.band_px}: the long edges' stripe bands overlap")
         x0, y0, x1, y1 = self.data_rect_px
-        if x1 - x0 < self.cells_x or y1 - y0 < self.cells_y:
-            raise InputError("ScreenLayout: no room left for the data matrix")
+        if x1 - x0 < 2 * self.cells_x or y1 - y0 < 2 * self.rows_total:
+            raise InputError(
+                f"no room for the data matrix: {x1 - x0:.0f} x {y1 - y0:.0f} px for cells_x = "
+                f"{self.cells_x} by cells_y x copies = {self.rows_total} cells (2 px a cell at least)"
+            )
+
+    @cached_property
+    def layout_id(self) -> str:
+        """Six hex digits of a SHA-256 digest of every field: the same for equal layouts, anywhere.
+
+        Two different layouts share an id with probability 2^-24.
+        """
+        text = "\n".join([_ID_DOMAIN, *(f"{f.name}={getattr(self, f.name)!r}" for f in fields(self))])
+        return hashlib.sha256(text.encode("ascii")).hexdigest()[:LAYOUT_ID_DIGITS]
+
+    @property
+    def check_mask(self) -> bytes:
+        """What the default mode's 24-bit check field is XORed with: this id XOR the default's.
+
+        Zero for the default layout (its packets are unchanged); a receiver whose layout has
+        another id sees every packet's check off by the XOR of the two masks, and refuses it.
+        """
+        return (int(self.layout_id, 16) ^ _default_id()).to_bytes(LAYOUT_ID_DIGITS // 2, "big")
 
     @property
     def pitch_x_m(self) -> float:

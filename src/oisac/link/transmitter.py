@@ -35,7 +35,8 @@ class FrameRenderer:
     """Renders screen frames for one layout and mode.
 
     Args:
-        layout: Screen layout shared with the receiver.
+        layout: Screen layout shared with the receiver (in default mode, its id is folded into
+            every packet's check, so a receiver with another layout refuses the packets).
         mode: ``paper`` or ``default`` modulation and coding.
         limits: Velocity range of the quantiser.
         key: Shared key (default mode): every frame is authenticated and carries the next
@@ -112,10 +113,11 @@ class FrameRenderer:
             packet = replace(packet, seq=self.counter % SEQ_MODULUS)
         packet.check(self.limits, self.mode)
         if self.mode is Mode.DEFAULT:
+            mask = self.layout.check_mask  # zero for the default layout
             if self.key is None:
-                bits = encode_default(packet, self.limits)
+                bits = encode_default(packet, self.limits, layout_mask=mask)
             else:
-                bits = encode_default(packet, self.limits, self.key, self.counter)
+                bits = encode_default(packet, self.limits, self.key, self.counter, mask)
                 self.counter += 1
             # the copies one above the other: a frame torn across a refresh keeps one whole
             return np.tile(self.cell_modem.pattern(bits), (self.layout.copies, 1))

@@ -21,7 +21,8 @@ without fresh frames the follower brakes to a stop within its smoother's limits.
 
 Parameters: ``~image_topic``, ``~camera_info_topic``, ``~cmd_topic``, ``~follower``
 (``oisac``|``paper``|``ekf``; ``paper`` is the paper's follower on the paper's link),
-``~mode`` (``default``|``paper``, for the others), ``~s_bar`` ([x, y, gamma]), ``~period``
+``~mode`` (``default``|``paper``, for the others), ``~layout`` (a screen layout file, the
+leader's; see :mod:`oisac.ros.layout_param`), ``~s_bar`` ([x, y, gamma]), ``~period``
 (0.1 s), ``~hold_time`` (0.5 s), ``~link_latency`` (0.085 s), ``~estimator`` (planar|paper),
 ``~key_file`` (shared key; default ``$OISAC_KEY``: then only authenticated packets, and the
 pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros``) and
@@ -59,6 +60,7 @@ from oisac.link.receiver import Receiver, RxResult
 from oisac.ros.convert import camera_info_to_intrinsics, image_to_array
 from oisac.ros.decode_worker import LatestWorker
 from oisac.ros.keys import key_max_lead, link_key_and_clock
+from oisac.ros.layout_param import layout_param
 from oisac.sensing.camera import CameraIntrinsics
 
 __all__ = ["FollowerNode", "FrameDecoder", "ReceiverFactory", "main"]
@@ -81,6 +83,7 @@ class ReceiverFactory(Protocol):
         self,
         *,
         mode: Mode,
+        layout: ScreenLayout,
         intrinsics: CameraIntrinsics,
         key: LinkKey | None,
         clock: Callable[[], float] | None,
@@ -95,7 +98,7 @@ class FollowerNode:
 
     Args:
         receiver_factory: Makes the receiver from the camera's intrinsics and the node's link
-            settings, called with keywords ``mode``, ``intrinsics``, ``key``, ``clock`` and
+            settings, called with keywords ``mode``, ``layout``, ``intrinsics``, ``key``, ``clock`` and
             ``max_lead`` on the first camera_info. Defaults to
             :class:`~oisac.link.receiver.Receiver`.
     """
@@ -104,7 +107,7 @@ class FollowerNode:
         kind = str(rospy.get_param("~follower", "oisac"))
         # the paper's follower is the paper's link too; the others read the link ~mode says
         self.mode = Mode.PAPER if kind == "paper" else Mode.parse(str(rospy.get_param("~mode", "default")))
-        self.layout = ScreenLayout.for_mode(self.mode)
+        self.layout = layout_param(self.mode)
         s_bar = rospy.get_param("~s_bar", [0.75, 0.0, 0.0])
         self.s_bar = np.array([float(v) for v in s_bar], dtype=np.float64)
         if self.s_bar.shape != (3,):
@@ -185,6 +188,7 @@ class FollowerNode:
             intr = camera_info_to_intrinsics(msg)
             receiver = self._receiver_factory(
                 mode=self.mode,
+                layout=self.layout,
                 intrinsics=intr,
                 key=self.key,
                 clock=self.key_clock,

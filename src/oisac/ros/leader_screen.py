@@ -8,7 +8,9 @@ simulated robot pair.
 
 Parameters (SPEC defaults): ``~velocity_topic`` (``cmd_vel``), ``~velocity_type``
 (``twist``|``odometry``), ``~queue_size`` (1), ``~mode`` (``default``|``paper``),
-``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand for the paper's T_tx),
+``~layout`` (a screen layout file, see :mod:`oisac.ros.layout_param`; default: the mode's
+built-in layout), ``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand for the
+paper's T_tx),
 ``~show`` (false: open a full-screen window), ``~publish_image`` (true), ``~key_file``
 (shared key; default ``$OISAC_KEY``; none: unauthenticated), ``~key_clock`` (``wall``|``ros``,
 see :mod:`oisac.ros.keys`).
@@ -29,6 +31,7 @@ from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
 from oisac.ros.convert import array_to_image
 from oisac.ros.keys import link_key_and_clock
+from oisac.ros.layout_param import layout_param
 
 __all__ = ["LeaderScreenNode", "main"]
 
@@ -39,9 +42,10 @@ class LeaderScreenNode:
     def __init__(self) -> None:
         self.mode = Mode.parse(str(rospy.get_param("~mode", "default")))
         self.limits = VelocityLimits()
+        layout = layout_param(self.mode)
         # with a key, clock counters: either robot may restart without saved counters
         key, clock = link_key_and_clock()
-        self.renderer = FrameRenderer(mode=self.mode, limits=self.limits, key=key, clock=clock)
+        self.renderer = FrameRenderer(layout, mode=self.mode, limits=self.limits, key=key, clock=clock)
         self.frame_time = float(rospy.get_param("~frame_time", 0.0))
         kind = str(rospy.get_param("~velocity_type", "twist"))
         if kind not in ("twist", "odometry"):

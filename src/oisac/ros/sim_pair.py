@@ -24,7 +24,8 @@ scenario's duration is over, and the launch marks it required, so that the whole
 with it), ``~sim_clock``
 (false; true: this node publishes ``/clock`` and steps the robots itself, ``~speed`` (1.0) times
 real time; run every node with ``/use_sim_time`` true, as ``sim_loop.launch sim_time:=true``
-does, and the loop runs in simulated time and its bags replay exactly).
+does, and the loop runs in simulated time and its bags replay exactly), ``~layout`` (the
+screen layout file the camera models see, the leader screen's; default the scenario's mode's).
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from oisac.control.law import VelocityLimits, formation_error
 from oisac.core.kinematics import relative_pose, world_leader
 from oisac.errors import OisacError
-from oisac.link.layout import ScreenLayout
+from oisac.link.packet import Mode
 from oisac.ros.convert import array_to_image, image_to_array, intrinsics_to_camera_info
+from oisac.ros.layout_param import layout_param
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
@@ -98,7 +100,7 @@ class SimPairNode:
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 8:
             raise rospy.ROSInitException(f"~followers must be an integer in [1, 8], got {n!r}")
         self.intrinsics = CameraIntrinsics.default()
-        self.layout = ScreenLayout.for_mode(sc.follower.mode)
+        self.layout = layout_param(Mode.parse(sc.follower.mode))
         seed = int(rospy.get_param("~seed", sc.seed))
         # the same Turtlebot2 bases as the closed-loop simulator, drawn from the seed
         robot = RobotModel.turtlebot2()
