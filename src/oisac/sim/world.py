@@ -298,7 +298,9 @@ class World:
         shown = hop.eye.record(t, hop.ahead.shown(t + self.pipe_t0))  # what the screen ahead shows
         # decode a frame if the control step that first sees it comes before the next one arrives
         seen_at = control_after(hop.latency.arrival(t), next_control)
-        # (with relays, every frame: as a robot's follower node, it relays what it sees at once)
+        # (with relays, every frame: as a follower node on a robot does, it relays what it sees at
+        # once; relaying only from the frames the control steps use brakes the column's tail no
+        # shorter than predecessor-only)
         every = all_frames or self.config.column.relays
         if every or hop.latency.arrival(next_frame, 1) > seen_at + 1e-9:
             poses = (self._ahead_pose(i), hop.pose)
