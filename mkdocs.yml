@@ -54,6 +54,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The link design: link.md
+  - Screen layouts: layouts.md
   - The follower: follower.md
   - Running on robots: robots.md
   - Experiments against the paper: experiments.md
