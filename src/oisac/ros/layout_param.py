@@ -2,7 +2,7 @@
 
 ``~layout`` (default empty: the link mode's built-in layout) names a TOML layout file
 (:mod:`oisac.link.layout_file`; ``oisac layout -o FILE`` writes one). It is read and checked
-when the node starts; both robots' nodes must be given the same file (in default mode a
+when the node starts, and its id logged; both robots' nodes must be given the same file (in default mode a
 follower with another layout refuses every packet; paper mode has no check).
 """
 
@@ -29,7 +29,9 @@ def layout_param(mode: Mode) -> ScreenLayout:
     if not isinstance(path, str):
         raise rospy.ROSInitException(f"~layout must be the path of a layout file, got {path!r}")
     if not path:
-        return ScreenLayout.for_mode(mode)
+        layout = ScreenLayout.for_mode(mode)
+        rospy.loginfo(f"screen layout: the {mode.value} mode's built-in one, id {layout.layout_id}")
+        return layout
     try:
         layout = load_layout(path)
     except OisacError as err:
