@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import statistics
+import sys
 import threading
 from collections.abc import Callable
 from dataclasses import replace
@@ -317,7 +318,10 @@ def _jsonable(value: object) -> object:
 def main() -> None:
     """Entry point: ``python -m oisac.ros.follower_node``."""
     rospy.init_node("oisac_follower")
-    FollowerNode()
+    try:
+        FollowerNode()
+    except rospy.ROSInitException as err:  # a bad parameter: one line, no traceback
+        sys.exit(f"follower_node: error: {err}")
     rospy.spin()
 
 

@@ -18,6 +18,7 @@ see :mod:`oisac.ros.keys`).
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -116,7 +117,10 @@ class LeaderScreenNode:
 def main() -> None:
     """Entry point: ``python -m oisac.ros.leader_screen`` (or from a launch file)."""
     rospy.init_node("leader_screen")
-    node = LeaderScreenNode()
+    try:
+        node = LeaderScreenNode()
+    except rospy.ROSInitException as err:  # a bad parameter: one line, no traceback
+        sys.exit(f"leader_screen: error: {err}")
     if node.window is not None:
         node.window.run_until(rospy.is_shutdown)
     else:

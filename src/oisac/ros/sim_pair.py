@@ -31,6 +31,7 @@ screen layout file the camera models see, the leader screen's; default the scena
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -319,7 +320,10 @@ class SimPairNode:
 def main() -> None:
     """Entry point: ``python -m oisac.ros.sim_pair``."""
     rospy.init_node("sim_pair")
-    SimPairNode()
+    try:
+        SimPairNode()
+    except rospy.ROSInitException as err:  # a bad parameter: one line, no traceback
+        sys.exit(f"sim_pair: error: {err}")
     rospy.spin()
 
 
