@@ -323,6 +323,9 @@ def test_link_bench_measures_the_default_mode_on_the_layout(tmp_path, capsys, ch
     assert with_layout[1].key != without[1].key
     point = lb.run_point(*with_layout[1].args, **with_layout[1].kwargs)
     assert point.in_view == 2
+    # the built-in layout from a file measures exactly what no file does: the seeds do not change
+    args = ("distance", "default", 1.5, 0.0, 3, [7, 1])
+    assert lb.run_point(*args, layout=ScreenLayout()) == lb.run_point(*args)
 
 
 def test_experiments_hands_the_layout_to_the_link_tables(tmp_path, monkeypatch, changed_file):
