@@ -8,6 +8,7 @@
   <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
   <arg name="key_file" default=""/>            <!-- shared link key; empty: $OISAC_KEY or none -->
   <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
+  <arg name="layout" default=""/>              <!-- screen layout file (oisac layout); empty: built-in -->
   <node pkg="oisac" type="follower_node" name="follower" output="screen">
     <param name="follower" value="$(arg follower)"/>
     <param name="mode" value="$(arg mode)"/>
@@ -17,5 +18,6 @@
     <rosparam param="s_bar" subst_value="true">$(arg s_bar)</rosparam>
     <param name="key_file" value="$(arg key_file)"/>
     <param name="key_clock" value="$(arg key_clock)"/>
+    <param name="layout" value="$(arg layout)"/>
   </node>
 </launch>

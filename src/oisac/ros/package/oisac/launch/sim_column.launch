@@ -10,6 +10,7 @@
   <arg name="s_bar" default="[0.75, 0.0, 0.0]"/>
   <arg name="sim_time" default="false"/>
   <arg name="speed" default="1.0"/>
+  <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
     <param name="scenario" value="$(arg scenario)"/>
@@ -17,55 +18,66 @@
     <param name="sim_clock" value="$(arg sim_time)"/>
     <param name="speed" value="$(arg speed)"/>
     <param name="stop_at_end" value="true"/>
+    <param name="layout" value="$(arg layout)"/>
   </node>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>
     <arg name="show" value="false"/>
+    <arg name="layout" value="$(arg layout)"/>
   </include>
   <group ns="robot1" if="$(eval arg('robots') &gt; 1)">
     <include file="$(find oisac)/launch/follower.launch">
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
   </group>
   <group ns="robot2" if="$(eval arg('robots') &gt; 2)">
     <include file="$(find oisac)/launch/follower.launch">
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
   </group>
   <group ns="robot3" if="$(eval arg('robots') &gt; 3)">
     <include file="$(find oisac)/launch/follower.launch">
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
   </group>
   <group ns="robot4" if="$(eval arg('robots') &gt; 4)">
     <include file="$(find oisac)/launch/follower.launch">
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
   </group>
   <group ns="robot5" if="$(eval arg('robots') &gt; 5)">
     <include file="$(find oisac)/launch/follower.launch">
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
+      <arg name="layout" value="$(arg layout)"/>
     </include>
   </group>
 </launch>

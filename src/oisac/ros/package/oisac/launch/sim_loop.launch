@@ -7,18 +7,22 @@
        speed:=2 runs the loop at twice real time -->
   <arg name="sim_time" default="false"/>
   <arg name="speed" default="1.0"/>
+  <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <include file="$(find oisac)/launch/sim_pair.launch">
     <arg name="scenario" value="$(arg scenario)"/>
     <arg name="sim_clock" value="$(arg sim_time)"/>
     <arg name="speed" value="$(arg speed)"/>
+    <arg name="layout" value="$(arg layout)"/>
   </include>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>
     <arg name="show" value="false"/>
+    <arg name="layout" value="$(arg layout)"/>
   </include>
   <include file="$(find oisac)/launch/follower.launch">
     <arg name="follower" value="$(arg follower)"/>
     <arg name="s_bar" value="$(arg s_bar)"/>
+    <arg name="layout" value="$(arg layout)"/>
   </include>
 </launch>

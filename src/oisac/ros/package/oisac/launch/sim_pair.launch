@@ -3,10 +3,12 @@
   <arg name="scenario" default="straight"/>
   <arg name="sim_clock" default="false"/>
   <arg name="speed" default="1.0"/>
+  <arg name="layout" default=""/>
   <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
     <param name="scenario" value="$(arg scenario)"/>
     <param name="sim_clock" value="$(arg sim_clock)"/>
     <param name="speed" value="$(arg speed)"/>
     <param name="stop_at_end" value="true"/>
+    <param name="layout" value="$(arg layout)"/>
   </node>
 </launch>
