@@ -89,3 +89,36 @@ def test_oisac_run_refuses_a_column_it_cannot_build(tmp_path, capsys, name):
     assert main(["run", name, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and ("column3 to column6" in err or "no scenario" in err)
+
+
+def test_oisac_run_takes_a_layout_file_for_every_screen_of_the_run(tmp_path, capsys):
+    from dataclasses import replace
+
+    from oisac.cli.main import main
+    from oisac.link.layout import ScreenLayout
+    from oisac.link.layout_file import save_layout
+
+    three = replace(ScreenLayout(), copies=3, cells_y=8)  # a layout of one's own: three copies
+    path = tmp_path / "screen.toml"
+    save_layout(three, path)
+    sc = tmp_path / "short.toml"
+    sc.write_text(
+        'name = "short"\nduration = 3.0\ns0 = [0.8, 0.0, 0.0]\n\n[[segment]]\nduration = 3.0\nv = 0.1\n'
+        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
+        encoding="utf-8",
+    )
+    assert main(["run", str(sc), "--out", str(tmp_path), "--layout", str(path)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["packet_rate"] > 0.9  # every screen shows the file's layout, every receiver holds it
+    from oisac.link.receiver import Receiver
+    from oisac.sim.scenario import load_scenario
+
+    images = []
+    log = simulate(
+        load_scenario(sc), "oisac", seed=1001, layout=three, frame_hook=lambda t, im, r: images.append(im)
+    )
+    assert np.mean([f["ok"] for f in log.frames]) > 0.9
+    # the screen the camera saw is the file's layout: a receiver holding the built-in one refuses it
+    assert Receiver(three).receive(images[-1]).status == "ok"
+    assert Receiver(ScreenLayout()).receive(images[-1]).status == "bad_packet"
+    assert log.column("eps_x")[-1] == pytest.approx(0.0, abs=0.05)  # and it follows on them

@@ -324,6 +324,7 @@ def _parser() -> argparse.ArgumentParser:
         help="physical model (default turtlebot2)",
     )
     r.add_argument("--video", type=Path, help="MP4 of the follower's camera with detections")
+    _add_layout(r, " for every screen of the run")
     r.add_argument(
         "--column-design",
         choices=["leader", "predecessor"],
@@ -375,8 +376,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return ros_sim(args.scenario, args.follower, speed=args.speed)
         if args.command == "run":
             if COLUMN_NAME.fullmatch(args.scenario):
-                return run_column(args.scenario, args.out, args.seed, args.column_design)
-            return run(args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot)
+                return run_column(args.scenario, args.out, args.seed, args.column_design, layout=lay)
+            return run(
+                args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot, layout=lay
+            )
         if args.command == "tune-ekf":
             return tune_ekf(args.out, args.workers)
         if args.command == "keygen":

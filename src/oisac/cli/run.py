@@ -14,6 +14,7 @@ import numpy as np
 
 from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, output_file
 from oisac.errors import InputError, OisacError
+from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import RxResult
 
 __all__ = ["resolve_scenario", "run", "run_column", "run_summary", "tune_ekf"]
@@ -23,14 +24,19 @@ COLUMN_NAME = re.compile(r"column(\d+)")  # ``oisac run column5``: a braking col
 
 
 def run_column(
-    name: str, out_dir: Path, seed: int | None = None, design: str = "leader", out: TextIO | None = None
+    name: str,
+    out_dir: Path,
+    seed: int | None = None,
+    design: str = "leader",
+    out: TextIO | None = None,
+    layout: ScreenLayout | None = None,
 ) -> int:
     """``oisac run column<N>``: a column of N robots (3 to 6) braking from 0.3 m/s.
 
     Writes ``<name>_<design>.json``: per follower (``followers``: ``index``, ``eps_x_max_abs``,
     ``eps_y_max_abs``, ``peak_m``, ``rms_m``, ``braking_m``, ``min_gap_m``), the string-stability
     ratios and ``string_ratio_max`` (ground truth; see :mod:`oisac.experiments.column`), and
-    prints it as one line of JSON.
+    prints it as one line of JSON. ``layout``: every screen's layout (None: the built-in one).
     """
     out = out or sys.stdout
     from oisac.experiments.column import DESIGNS, column_braking
@@ -46,7 +52,8 @@ def run_column(
         check_int(seed, "--seed", 0, MAX_SEED)
     output_dir(out_dir)
     try:
-        info = dict(json_ready(column_braking(robots, design, 1001 if seed is None else seed)))
+        summary = column_braking(robots, design, 1001 if seed is None else seed, layout=layout)
+        info = dict(json_ready(summary))
     except KeyboardInterrupt:
         print("interrupted; a column run keeps nothing until it ends", file=sys.stderr)
         return 130
@@ -136,6 +143,7 @@ def run(
     video: Path | None = None,
     out: TextIO | None = None,
     robot: str = "turtlebot2",
+    layout: ScreenLayout | None = None,
 ) -> int:
     """Run one scenario (a TOML file, a built-in name or ``braking_v<v>``) and write its log.
 
@@ -144,7 +152,7 @@ def run(
     ``<name>_<follower>.mcap`` (for Foxglove: every decoded camera frame with its detections,
     the poses, commands, packets, formation error and diagnostics; see :mod:`oisac.logs`,
     written as the run goes), and with ``video`` an MP4 of the follower's camera with the
-    detected points drawn. The EKF follower
+    detected points drawn. ``layout`` is every screen's layout (None: the built-in one). The EKF follower
     uses the tuned settings (``oisac tune-ekf``) and every camera frame. Prints the summary,
     with the scenario's headline figure, as one line of JSON.
     """
@@ -200,6 +208,7 @@ def run(
             frame_hook=hook,
             log=log,
             robot=models[robot](),
+            layout=layout,
         )
     except KeyboardInterrupt:
         print("interrupted; writing the log so far", file=sys.stderr)

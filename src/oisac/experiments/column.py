@@ -27,6 +27,7 @@ import numpy as np
 from oisac.control.column import ColumnParams
 from oisac.errors import InputError
 from oisac.experiments.formation import braking_distance, braking_scenario
+from oisac.link.layout import ScreenLayout
 from oisac.sim.runner import RunLog, simulate_column
 from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
 
@@ -81,23 +82,34 @@ def _design(name: str) -> ColumnParams:
     return DESIGNS[name]
 
 
-def run_case(case: ColumnCase, seed: int = 1001, design: str = "predecessor") -> list[RunLog]:
-    """Run one column experiment (the oisac follower on every robot) in ``design`` (see DESIGNS)."""
+def run_case(
+    case: ColumnCase, seed: int = 1001, design: str = "predecessor", layout: ScreenLayout | None = None
+) -> list[RunLog]:
+    """Run one column experiment (the oisac follower on every robot) in ``design`` (see DESIGNS).
+
+    ``layout``: every screen's layout (None: the built-in one).
+    """
     column = _design(design)
     faults: dict[int, tuple[Fault, ...]] | None = None
     if case.blind is not None:
         hop, start, duration = case.blind
         faults = {hop: (Fault("dropout", start, duration),)}
-    return simulate_column(case.scenario, case.followers, seed=seed, faults_at=faults, column=column)
+    return simulate_column(
+        case.scenario, case.followers, seed=seed, faults_at=faults, column=column, layout=layout
+    )
 
 
 def column_braking(
-    robots: int, design: str = "leader", seed: int = 1001, speed: float = 0.3
+    robots: int,
+    design: str = "leader",
+    seed: int = 1001,
+    speed: float = 0.3,
+    layout: ScreenLayout | None = None,
 ) -> dict[str, Any]:
     """A column of ``robots`` (3 to 6, the leader included) braking from ``speed`` m/s: its summary.
 
-    The summary is :func:`column_summary`'s, with the design, robots, seed and speed, and JSON
-    ready (None for what was not measured).
+    The summary is :func:`column_summary`'s, with the design, robots, seed and speed, and the
+    layout's id (``layout``: every screen's; None: the built-in one).
 
     Raises:
         InputError: ``robots`` outside 3..6, or an unknown design.
@@ -107,8 +119,9 @@ def column_braking(
     case = ColumnCase(
         f"braking from {speed} m/s, {robots} robots", braking_scenario(speed), robots - 1, braking=True
     )
-    out = column_summary(case, run_case(case, seed, design))
-    out.update(design=design, robots=robots, seed=seed, speed_mps=speed)
+    out = column_summary(case, run_case(case, seed, design, layout))
+    lay = layout or ScreenLayout()
+    out.update(design=design, robots=robots, seed=seed, speed_mps=speed, layout_id=lay.layout_id)
     return out
 
 

@@ -100,6 +100,7 @@ class Eye:
         frames: The run log's per-frame list to append to.
         adversary: An attack, or None.
         key: The link key both robots share, or None.
+        layout: The screen's layout (the mode's built-in one if None); both robots hold it.
     """
 
     def __init__(
@@ -111,11 +112,12 @@ class Eye:
         frames: list[dict[str, float]],
         adversary: Adversary | None = None,
         key: LinkKey | None = None,
+        layout: ScreenLayout | None = None,
     ) -> None:
         self.scenario, self.mode, self.frames = scenario, mode, frames
         self.adversary = adversary
         self.faults = scenario.faults  # the camera's faults (a column's other hops: their own)
-        self.renderer = FrameRenderer(mode=mode, key=key)
+        self.renderer = FrameRenderer(layout, mode=mode, key=key)
         calib = trial.calibration
         self.mount = calib.mount(Mount())
         self.yaw = calib.yaw
@@ -126,7 +128,7 @@ class Eye:
             layout=self.renderer.layout,
             mount=self.mount,
         )
-        self.receiver = Receiver(mode=mode, key=key)
+        self.receiver = Receiver(self.renderer.layout, mode=mode, key=key)
         self.shake = Shake(scenario.camera.shake, rng)
         self.fault_rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 11]))
         self.screens: dict[tuple[int, float, float, Relay | None], np.ndarray] = {}

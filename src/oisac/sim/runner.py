@@ -32,6 +32,7 @@ from oisac.core.kinematics import relative_pose
 from oisac.errors import InputError
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.link.auth import LinkKey
+from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
 from oisac.link.receiver import RxResult
 from oisac.sim.adversary import Adversary
@@ -138,6 +139,7 @@ def simulate(
     robot: RobotModel | None = None,
     adversary: Adversary | None = None,
     key: LinkKey | None = None,
+    layout: ScreenLayout | None = None,
 ) -> RunLog:
     """Run one scenario in closed loop.
 
@@ -166,6 +168,7 @@ def simulate(
             or frozen display), or None.
         key: A link key shared by leader and follower (default mode): keyed frames, and the
             follower takes poses only from authenticated screens.
+        layout: The screens' layout, both robots' (None: the link mode's built-in one).
 
     Returns:
         The run's log.
@@ -176,7 +179,18 @@ def simulate(
     robot = robot or RobotModel.turtlebot2()
     log = log or RunLog(scenario, follower)
     return _run(
-        scenario, follower, 1, seed, all_frames, frame_hook, [log], robot, ekf_settings, adversary, key
+        scenario,
+        follower,
+        1,
+        seed,
+        all_frames,
+        frame_hook,
+        [log],
+        robot,
+        ekf_settings,
+        adversary,
+        key,
+        layout=layout,
     )[0]
 
 
@@ -192,6 +206,7 @@ def simulate_column(
     key: LinkKey | None = None,
     faults_at: dict[int, tuple[Fault, ...]] | None = None,
     column: ColumnParams | None = None,
+    layout: ScreenLayout | None = None,
 ) -> list[RunLog]:
     """Run a column: the leader and ``followers`` robots, each following the one ahead.
 
@@ -229,6 +244,7 @@ def simulate_column(
         key,
         faults_at,
         column,
+        layout,
     )
 
 
@@ -253,6 +269,7 @@ def _run(
     key: LinkKey | None,
     faults_at: dict[int, tuple[Fault, ...]] | None = None,
     column: ColumnParams | None = None,
+    layout: ScreenLayout | None = None,
 ) -> list[RunLog]:
     robot = robot or RobotModel.turtlebot2()
     base_seed = scenario.seed if seed is None else seed
@@ -269,7 +286,7 @@ def _run(
         config = replace(config, column=column)
     for log in logs:
         log.ekf_settings = ekf_settings if follower == "ekf" else None
-    world = World(scenario, config, robot, trials, logs[0].frames, adversary, key, faults_at)
+    world = World(scenario, config, robot, trials, logs[0].frames, adversary, key, faults_at, layout)
     for log, hop in zip(logs[1:], world.hops[1:], strict=True):
         hop.eye.frames = log.frames
 

@@ -24,6 +24,7 @@ from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, control_law
 from oisac.core.kinematics import world_leader
 from oisac.link.auth import LinkKey
+from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
@@ -132,6 +133,7 @@ class World:
         faults_at: Camera faults per hop index (1 = first follower); hops not named get the
             scenario's faults if they are the first, none otherwise (``leader_stop`` is the
             leader's, whoever is named).
+        layout: Every screen's layout (the link mode's built-in one if None).
     """
 
     def __init__(
@@ -144,6 +146,7 @@ class World:
         adversary: Adversary | None = None,
         key: LinkKey | None = None,
         faults_at: dict[int, tuple[Fault, ...]] | None = None,
+        layout: ScreenLayout | None = None,
     ) -> None:
         self.scenario, self.config, self.robot = scenario, config, robot
         self.limits = VelocityLimits()
@@ -156,7 +159,7 @@ class World:
         for i, trial in enumerate(trials):
             rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 7]))
             link_key = None if key is None else key.for_link(i + 1)  # each link its own key
-            eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, link_key)
+            eye = Eye(scenario, mode, rng, trial, [], adversary if i == 0 else None, link_key, layout)
             if i == 0 and frames is not None:
                 eye.frames = frames
             if faults_at is not None and i + 1 in faults_at:
