@@ -27,8 +27,8 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _clone(commit: str, into: Path) -> Path:
-    subprocess.run(["git", "clone", "-q", str(REPO), str(into)], check=True)
+def _clone(commit: str, into: Path, repo: Path = REPO) -> Path:
+    subprocess.run(["git", "clone", "-q", str(repo), str(into)], check=True)
     subprocess.run(["git", "-C", str(into), "checkout", "-q", commit], check=True)
     return into
 
@@ -92,21 +92,52 @@ def _overhead(tasks: int, src: Path) -> dict[str, float]:
     }
 
 
+def _braking_cpu(src: Path) -> list[dict[str, Any]]:
+    """CPU time and page faults of 12 braking runs: in this process, and on a local cluster of 2
+    workers with and without Dask's MALLOC_TRIM_THRESHOLD_ (each in a fresh process)."""
+    code = (
+        "import resource, sys\n"
+        "from oisac.experiments import ekf_tuning as et, formation as fm, sweep\n"
+        "def main():\n"
+        "    mode = sys.argv[1]\n"
+        "    if mode == 'trim':  # leave Dask's default in place\n"
+        "        sweep.TRIM_ENVIRON = 'distributed.nanny.pre-spawn-environ.OISAC_UNUSED'\n"
+        "    with sweep.Sweep(1 if mode == 'in-process' else 2) as e:\n"
+        "        fm.braking_sweep(et.tuned_ekf(), levels=(0.2, 0.5), trials=2, workers=e)\n"
+        "    r = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]\n"
+        "    print(sum(x.ru_utime + x.ru_stime for x in r), sum(x.ru_minflt for x in r))\n"
+        "if __name__ == '__main__':\n"
+        "    main()\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    rows = []
+    for mode in ("in-process", "local cluster", "trim"):
+        out = subprocess.run(
+            [sys.executable, "-c", code, mode], env=env, check=True, capture_output=True, text=True
+        )
+        cpu, faults = out.stdout.split()
+        rows.append({"mode": mode, "cpu_s": float(cpu), "minor_faults": int(faults)})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--pool-commit", default="8bdd77e^", help="the last commit with the process pools")
     p.add_argument("--dask-commit", default="HEAD", help="a commit with the Dask engine")
+    p.add_argument("--repo", type=Path, default=REPO, help="the repository to clone both commits from")
     p.add_argument("--rounds", type=int, default=1, help="runs of each, alternating")
     p.add_argument("--tasks", type=int, default=2000, help="empty tasks for the overhead")
-    p.add_argument("--skip-experiments", action="store_true", help="only the overhead")
+    p.add_argument("--skip-experiments", action="store_true", help="only the overhead (and --braking-cpu)")
+    p.add_argument("--braking-cpu", action="store_true", help="also the CPU time of 12 braking runs, 3 ways")
     args = p.parse_args()
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         base = Path(tmp)
         if not args.skip_experiments:
             clones = {
-                "process pool": _clone(args.pool_commit, base / "pool"),
-                "Dask LocalCluster": _clone(args.dask_commit, base / "dask"),
+                "process pool": _clone(args.pool_commit, base / "pool", args.repo),
+                "Dask LocalCluster": _clone(args.dask_commit, base / "dask", args.repo),
             }
             outs: dict[str, Path] = {}
             for k in range(args.rounds):
@@ -119,6 +150,8 @@ def main() -> None:
             print(f"metrics.json equal (but for elapsed_s): {same}")
         src = base / "dask" / "src" if not args.skip_experiments else REPO / "src"
         print(json.dumps(_overhead(args.tasks, src), indent=1))
+        if args.braking_cpu:
+            _braking_cpu(src)
     if rows:
         print("\n| engine | round | wall (s) | CPU of children (s) | load before | load after |")
         print("|---|---|---|---|---|---|")
