@@ -123,19 +123,26 @@ def test_tx_draws_into_a_real_window_and_the_capture_decodes():
         assert proc.stdin is not None
         proc.stdin.write(b"0.3 -0.1\n")
         proc.stdin.flush()
-        time.sleep(3.0)
-        shot = np.asarray(ImageGrab.grab(xdisplay=display).convert("L"))
+        # grab the screen until the window shows the packet (a loaded machine draws it late)
+        deadline = time.monotonic() + 30.0
+        while True:
+            time.sleep(1.0)
+            shot = np.asarray(ImageGrab.grab(xdisplay=display).convert("L"))
+            # what the panel showed, seen by the camera model at 1 m and 20 degrees
+            frame = CameraModel(np.random.default_rng(0)).capture(
+                np.ascontiguousarray(shot),
+                RelativePose.from_screen_distance(1.0, math.radians(20)),
+                CameraEffects(),
+            )
+            result = Receiver().receive(frame.image)
+            if result.status == "ok" or time.monotonic() > deadline:
+                break
         proc.stdin.close()
         assert proc.wait(timeout=20) == 0
     finally:
         xvfb.terminate()
         xvfb.wait(timeout=10)
     assert shot.shape == (1080, 1920)
-    # what the panel showed, seen by the camera model at 1 m and 20 degrees
-    frame = CameraModel(np.random.default_rng(0)).capture(
-        np.ascontiguousarray(shot), RelativePose.from_screen_distance(1.0, math.radians(20)), CameraEffects()
-    )
-    result = Receiver().receive(frame.image)
     assert result.status == "ok" and result.packet is not None
     assert (
         abs(result.packet.v - 0.3) < 0.6 / 1023 + 1e-9 and abs(result.packet.omega + 0.1) < 0.2 / 1023 + 1e-9
