@@ -154,13 +154,15 @@ def _add_layout(parser: argparse.ArgumentParser, what: str = "") -> None:
     )
 
 
-def _add_sweep(parser: argparse.ArgumentParser, resume: bool) -> None:
-    """The sweep engine's options: ``--workers``, ``--scheduler`` and (``resume``) ``--resume``."""
+def _add_sweep(parser: argparse.ArgumentParser, resume: bool, workers: int | None = None) -> None:
+    """The sweep engine's options: ``--workers`` (default ``workers``, else one a core), ``--scheduler``."""
+    default = workers or os.cpu_count() or 1
+    what = "one a core" if workers is None else str(workers)
     parser.add_argument(
         "--workers",
         type=int,
-        default=os.cpu_count() or 1,
-        help="local worker processes (default: one a core; 1: in this process)",
+        default=default,
+        help=f"local worker processes (default: {what}; 1: in this process)",
     )
     parser.add_argument(
         "--scheduler",
@@ -208,7 +210,8 @@ def _parser() -> argparse.ArgumentParser:
         b.add_argument("--frames", type=int, default=frames, help=f"frames per point (default {frames})")
         b.add_argument("--out", type=Path, default=default_out, help=f"output folder (default {default_out})")
         b.add_argument("--seed", type=int, default=1, help="seed of every random draw (default 1)")
-        _add_sweep(b, resume=name == "link-bench")
+        # the demo's 6 points take less than a local cluster's start-up (3-4 s): in this process
+        _add_sweep(b, resume=name == "link-bench", workers=None if name == "link-bench" else 1)
         if name == "link-bench":
             b.add_argument("--distances", type=float, nargs="+", help="metres (default 0.5 ... 3.0)")
             b.add_argument("--angles", type=float, nargs="+", help="degrees (default 0 ... 60)")
