@@ -289,7 +289,7 @@ def _parser() -> argparse.ArgumentParser:
 
     te = sub.add_parser("tune-ekf", help="tune the EKF follower off the test set; writes ekf_tuned.json")
     te.add_argument("--out", type=Path, help="file to write (default: the package's ekf_tuned.json)")
-    te.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    _add_sweep(te, resume=False, workers=2)
 
     kg = sub.add_parser("keygen", help="make a link key file: random, or derived from a passphrase (scrypt)")
     kg.add_argument("-o", "--output", type=Path, help="key file to write (mode 0600); stdout if not given")
@@ -384,7 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot, layout=lay
             )
         if args.command == "tune-ekf":
-            return tune_ekf(args.out, args.workers)
+            return tune_ekf(args.out, args.workers, scheduler=args.scheduler)
         if args.command == "keygen":
             return keygen(args.output, args.passphrase, args.salt)
         return demo(args.out, args.frames, args.seed, args.workers, scheduler=args.scheduler)

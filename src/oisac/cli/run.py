@@ -237,22 +237,31 @@ def run(
     return return_code
 
 
-def tune_ekf(out_path: Path | None, workers: int, out: TextIO | None = None) -> int:
-    """Tune the EKF follower (off the test set) and write the settings file the others read."""
+def tune_ekf(
+    out_path: Path | None, workers: int, out: TextIO | None = None, scheduler: str | None = None
+) -> int:
+    """Tune the EKF follower (off the test set) and write the settings file the others read.
+
+    The grid's runs go through the sweep engine: ``workers`` local processes, or the Dask
+    cluster at ``scheduler`` (see :mod:`oisac.experiments.sweep`).
+    """
     out = out or sys.stdout
     from oisac.experiments import ekf_tuning as et
     from oisac.experiments import formation as fm
+    from oisac.experiments.sweep import Sweep
 
     check_int(workers, "--workers", 1, 1024)
+    engine = Sweep.from_args(workers, scheduler)
     from importlib import resources
 
     output_file(out_path or Path(str(resources.files("oisac.scenarios") / et.TUNED_FILE)), "--out")
     n = len(et.ekf_grid()) * (
         len(et.TUNE_SCENARIOS) * len(et.TUNE_SEEDS) + len(fm.BRAKING_LEVELS) * len(et.BEST_ON_TEST_SEEDS)
     )
-    with LazyBar(total=n, desc="EKF tuning", unit="run") as bar:
+    with engine, LazyBar(total=n, desc="EKF tuning", unit="run") as bar:
+        print(engine.describe(), file=sys.stderr)
         try:
-            doc = et.write_tuned_ekf(out_path, workers=workers, progress=bar.update)
+            doc = et.write_tuned_ekf(out_path, workers=engine, progress=bar.update)
         except OSError as err:
             raise OisacError(f"cannot write {out_path}: {err.strerror or err}") from None
     print(

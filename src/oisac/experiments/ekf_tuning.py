@@ -27,6 +27,7 @@ from oisac.experiments.formation import (
     braking_scenario,
     run_many,
 )
+from oisac.experiments.sweep import Sweep
 from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog
 from oisac.sim.scenario import builtin_scenarios
@@ -96,7 +97,7 @@ def _settings_dict(s: LeaderEkfSettings) -> dict[str, float]:
 
 
 def tune_ekf(
-    workers: int = 1,
+    workers: int | Sweep = 1,
     progress: Callable[[int], object] | None = None,
     robot: RobotModel | None = None,
     *,
@@ -170,7 +171,7 @@ def _tuned_path() -> Path:
 
 
 def write_tuned_ekf(
-    path: Path | None = None, workers: int = 1, progress: Callable[[int], object] | None = None
+    path: Path | None = None, workers: int | Sweep = 1, progress: Callable[[int], object] | None = None
 ) -> dict[str, Any]:
     """Run :func:`tune_ekf` and write its result (default: the package's ``ekf_tuned.json``)."""
     doc = tune_ekf(workers, progress)
