@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import platform
 import statistics
 import sys
 import time
@@ -22,6 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from oisac.experiments.report_io import machine_line
 from oisac.link.packet import Packet
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -142,17 +141,8 @@ def bench_tx_and_camera(n: int, seed: int) -> dict[str, float]:
 
 
 def machine() -> str:
-    """One line naming the machine and versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy {np.__version__}, "
-        f"OpenCV {cv2.__version__}; cv2 threads {cv2.getNumThreads()}"
-    )
+    """One line naming the machine and versions, and OpenCV's thread count."""
+    return f"{machine_line()}; cv2 threads {cv2.getNumThreads()}"
 
 
 def main() -> int:

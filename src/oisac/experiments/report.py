@@ -22,7 +22,7 @@ from oisac.experiments import link_bench as lb
 from oisac.experiments import trials as tr
 from oisac.experiments.goals import BRAKING_FOLLOWERS, braking_levels, cell, fmt, goals, headline, num
 from oisac.experiments.plots import plot_braking, plot_run_pair
-from oisac.experiments.report_io import _atomic_json, _machine, json_ready, trials_section, write_log_csv
+from oisac.experiments.report_io import _atomic_json, json_ready, machine_line, trials_section, write_log_csv
 from oisac.experiments.security import forgery_campaign
 from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep, Task, engine_for, task_key
 from oisac.link.layout import ScreenLayout
@@ -100,7 +100,7 @@ def _run_experiments(
     logs_dir = out / "logs"
     logs_dir.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    metrics: dict[str, Any] = {"machine": _machine(), "quick": quick}
+    metrics: dict[str, Any] = {"machine": machine_line(), "quick": quick}
     mpath = out / "metrics.json"
 
     def stage(name: str, total: int) -> Callable[[int], None]:

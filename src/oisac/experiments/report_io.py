@@ -17,7 +17,7 @@ from oisac.experiments import trials as tr
 from oisac.files import write_text_atomic
 from oisac.sim.runner import RunLog
 
-__all__ = ["json_ready", "trials_section", "write_log_csv"]
+__all__ = ["json_ready", "machine_line", "trials_section", "write_log_csv"]
 
 
 def json_ready(data: Any) -> Any:
@@ -94,7 +94,8 @@ def _atomic_json(path: Path, data: Any) -> None:
     write_text_atomic(path, json.dumps(json_ready(data), indent=1, allow_nan=False))
 
 
-def _machine() -> str:
+def machine_line() -> str:
+    """One line naming this machine's CPU, its cores, and the Python, numpy and OpenCV versions."""
     cpu = platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
