@@ -318,7 +318,7 @@ def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_pat
     assert abs(error_x) < 0.12, status
 
 
-def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace(tmp_path):
+def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays_the_leader(tmp_path):
     from oisac.cli.tools import ros_environment
 
     short = tmp_path / "column.toml"
@@ -344,8 +344,28 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace(tmp_path):
         "/sim_pair",
     ], nodes.stderr
     launch = ["roslaunch", "oisac", "sim_column.launch", "robots:=3", f"scenario:={short}"]
-    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=180)
-    text = out.stdout + out.stderr
+    proc = subprocess.Popen(launch, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(5.0)
+        hops = {}
+        for robot in ("robot1", "robot2"):  # what each follower relays of the leader, and from how far
+            echo = subprocess.run(
+                ["rostopic", "echo", "-n", "1", f"/{robot}/follower/relay"],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            data = echo.stdout.split("data: [")[1].split("]")[0]
+            hops[robot] = [float(x) for x in data.split(",")]
+        text = proc.communicate(timeout=180)[0]
+    finally:
+        proc.kill()
+    # robot 1 relays the leader's own packets; robot 2 what robot 1's screen relayed, through its
+    # camera: one hop more, and older
+    assert hops["robot1"][3] == 1.0 and hops["robot2"][3] == 2.0, hops
+    assert hops["robot2"][2] > hops["robot1"][2] > 0.0
+    assert abs(hops["robot2"][0] - 0.1) < 0.01  # the leader's 0.1 m/s
     assert "the scenario ended at 8 s" in text, text[-3000:]
     status = [line for line in text.splitlines() if "sim_pair: t " in line]
     assert status, text[-3000:]

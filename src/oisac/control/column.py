@@ -23,7 +23,9 @@ from dataclasses import dataclass
 from oisac.errors import InputError
 from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
 
-__all__ = ["ColumnLink", "ColumnParams"]
+__all__ = ["RELAY_EVERY", "ColumnLink", "ColumnParams"]
+
+RELAY_EVERY = 4  # the predecessor-plus-leader design's cadence: 5 relays a second at 20 Hz
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from oisac.control.column import ColumnParams
+from oisac.control.column import RELAY_EVERY, ColumnParams
 from oisac.errors import InputError
 from oisac.experiments.formation import braking_distance, braking_scenario
 from oisac.link.layout import ScreenLayout
@@ -36,7 +36,7 @@ __all__ = ["COLUMNS", "DESIGNS", "ColumnCase", "column_braking", "column_summary
 SETTLE_S = 2.0  # s, the start-up transient left out of the peak errors
 DESIGNS = {
     "predecessor": ColumnParams(),  # each screen shows its robot's own velocity only
-    "leader": ColumnParams(relay_every=4),  # and relays the leader's speed (5 Hz, and on change)
+    "leader": ColumnParams(relay_every=RELAY_EVERY),  # and relays the leader's speed (5 Hz, and on change)
 }
 
 

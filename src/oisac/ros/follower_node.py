@@ -30,8 +30,12 @@ pose only from frames whose packet was accepted), ``~key_clock`` (``wall``|``ros
 default ``odom``: the base's measured velocity for the cross-checks and the EKF; without it the
 last command stands in), ``~leader_rate`` (the leader's publication rate, 20 Hz),
 ``~actuation_delay`` (0.17 s: from a command to the base moving; with the period, the safety
-filter's reaction time) and ``~stamp_slack`` (0.05 s: how far an image's header stamp may lie
-after its arrival; later ones are refused as from the future).
+filter's reaction time), ``~stamp_slack`` (0.05 s: how far an image's header stamp may lie
+after its arrival; later ones are refused as from the future) and ``~column_design``
+(``predecessor``, default, or ``leader``: in a column, publish on ``~relay``
+(std_msgs/Float32MultiArray ``[v, accel, age, hops]``, every period) what this follower knows of
+the column's leader, for its own screen node to relay, and let the relays of the robot ahead cap
+its feed-forward; see :mod:`oisac.control.column`).
 """
 
 from __future__ import annotations
@@ -49,8 +53,9 @@ import rospy
 from geometry_msgs.msg import Pose2D, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import String
+from std_msgs.msg import Float32MultiArray, String
 
+from oisac.control.column import RELAY_EVERY, ColumnParams
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.freshness import FreshnessParams
 from oisac.errors import OisacError
@@ -129,6 +134,11 @@ class FollowerNode:
         if kind != "paper":
             common["estimator"] = str(rospy.get_param("~estimator", "planar"))
             common["predict"] = self.mode is Mode.DEFAULT
+            design = str(rospy.get_param("~column_design", "predecessor"))
+            if design not in ("predecessor", "leader"):
+                raise rospy.ROSInitException(f"~column_design must be predecessor or leader, got {design!r}")
+            if design == "leader":
+                common["column"] = ColumnParams(relay_every=RELAY_EVERY)
         try:
             self.config = FollowerConfig.for_kind(kind, **common)
         except OisacError as err:
@@ -154,6 +164,9 @@ class FollowerNode:
         self.pub_pose = rospy.Publisher("~pose", Pose2D, queue_size=1)
         self.pub_leader = rospy.Publisher("~leader_velocity", TwistStamped, queue_size=1)
         self.pub_diag = rospy.Publisher("~diagnostics", String, queue_size=1)
+        self.pub_relay = (
+            rospy.Publisher("~relay", Float32MultiArray, queue_size=1) if self.config.column.relays else None
+        )
         self._worker.start()
         rospy.on_shutdown(self.shutdown)
         rospy.Subscriber(
@@ -255,6 +268,7 @@ class FollowerNode:
             now = rospy.get_time()
             cmd = self.follower.step(now, self.s_bar, own_velocity=self._own_velocity(now))
             s_meas, u_hat = self.follower.s_meas, self.follower.u_hat
+            relay = self.follower.relay(now) if self.pub_relay is not None else None
         twist = Twist()
         twist.linear.x, twist.angular.z = float(cmd[0]), float(cmd[1])
         self.pub_cmd.publish(twist)
@@ -264,6 +278,8 @@ class FollowerNode:
         lv.header.stamp = rospy.Time.now()
         lv.twist.linear.x, lv.twist.angular.z = float(u_hat[0]), float(u_hat[1])
         self.pub_leader.publish(lv)
+        if relay is not None and self.pub_relay is not None:
+            self.pub_relay.publish(Float32MultiArray(data=[relay.v, relay.accel, relay.age, relay.hops]))
 
     def diagnostics(self) -> dict[str, Any]:
         """The counts since the last call (and reset them), as the ``~diagnostics`` line reports them.

@@ -13,7 +13,12 @@ built-in layout), ``~frame_time`` (s, minimum time per frame, e.g. 0.06 to stand
 paper's T_tx),
 ``~show`` (false: open a full-screen window), ``~publish_image`` (true), ``~key_file``
 (shared key; default ``$OISAC_KEY``; none: unauthenticated), ``~key_clock`` (``wall``|``ros``,
-see :mod:`oisac.ros.keys`).
+see :mod:`oisac.ros.keys`), ``~relay_topic`` (a follower's screen in a column: its follower
+node's ``relay`` topic, std_msgs/Float32MultiArray ``[v, accel, age, hops]``; default empty: no
+relays). With a relay topic, every :data:`~oisac.control.column.RELAY_EVERY`-th relay message,
+and at once when the leader's acceleration state changes, the screen shows a relay packet of the
+column leader's speed instead of its own velocity, on two messages in a row (see
+:mod:`oisac.control.column`; default mode only).
 """
 
 from __future__ import annotations
@@ -27,8 +32,11 @@ import rospy
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image
+from std_msgs.msg import Float32MultiArray
 
-from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
+from oisac.control.column import RELAY_EVERY
+from oisac.errors import OisacError
+from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Relay, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
 from oisac.ros.convert import array_to_image
 from oisac.ros.keys import link_key_and_clock
@@ -72,6 +80,14 @@ class LeaderScreenNode:
         self.sub = rospy.Subscriber(
             topic, Odometry if self._odometry else Twist, self._on_velocity, queue_size=queue
         )
+        self._relays = 0  # relay messages received
+        self._relay_left = 0  # relay messages still to be shown
+        self._relayed_accel = 0
+        relay_topic = str(rospy.get_param("~relay_topic", ""))
+        if relay_topic:
+            if self.mode is not Mode.DEFAULT:
+                raise rospy.ROSInitException("~relay_topic needs the default mode")
+            rospy.Subscriber(relay_topic, Float32MultiArray, self._on_relay, queue_size=1)
 
     def _accel_state(self, t: float, v: float, omega: float) -> tuple[int, int]:
         """-1/0/+1 per axis: is the leader changing its velocity at a good part of its limit?"""
@@ -88,6 +104,41 @@ class LeaderScreenNode:
         self._last = (t, v, omega)
         return state
 
+    def _on_relay(self, msg: Float32MultiArray) -> None:
+        """A relay of the column's leader from this robot's follower node: shown when due."""
+        if len(msg.data) != 4:
+            rospy.logwarn_throttle(5, f"relay message with {len(msg.data)} values skipped (expected 4)")
+            return
+        v, accel, age, hops = (float(x) for x in msg.data)
+        relay = Relay(
+            float(np.clip(v, -self.limits.v_max, self.limits.v_max)), int(accel), max(age, 0.0), int(hops)
+        )
+        with self._lock:
+            self._relays += 1
+            if self._relays % RELAY_EVERY == 0 or relay.accel != self._relayed_accel:
+                self._relayed_accel, self._relay_left = relay.accel, 2
+            if self._relay_left <= 0:
+                return
+            self._relay_left -= 1
+            seq = self._seq % SEQ_MODULUS
+            self._seq += 1
+            try:
+                frame = self.renderer.render(Packet.relayed(relay, seq), out=self._buf)
+            except OisacError as err:
+                rospy.logwarn_throttle(5, f"relay not shown: {err}")
+                return
+            self._show(frame)
+
+    def _show(self, frame: np.ndarray) -> None:
+        """Publish and show a rendered frame (hold the lock)."""
+        if self.pub_frame is not None:
+            img = array_to_image(frame)
+            img.header.stamp = rospy.Time.now()
+            img.header.frame_id = "leader_screen"
+            self.pub_frame.publish(img)
+        if self.window is not None:
+            self.window.show(frame)
+
     def _on_velocity(self, msg: Twist | Odometry) -> None:
         start = time.monotonic()
         twist = msg.twist.twist if self._odometry else msg
@@ -98,13 +149,7 @@ class LeaderScreenNode:
             seq = self._seq % SEQ_MODULUS if self.mode is Mode.DEFAULT else None
             self._seq += 1
             frame = self.renderer.render(Packet(v, omega, seq, accel), out=self._buf)
-            if self.pub_frame is not None:
-                img = array_to_image(frame)
-                img.header.stamp = rospy.Time.now()
-                img.header.frame_id = "leader_screen"
-                self.pub_frame.publish(img)
-            if self.window is not None:
-                self.window.show(frame)
+            self._show(frame)
         rest = self.frame_time - (time.monotonic() - start)
         if rest > 0:
             time.sleep(rest)

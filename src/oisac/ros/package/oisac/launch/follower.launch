@@ -9,6 +9,7 @@
   <arg name="key_file" default=""/>            <!-- shared link key; empty: $OISAC_KEY or none -->
   <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
   <arg name="layout" default=""/>              <!-- screen layout file (oisac layout); empty: built-in -->
+  <arg name="column_design" default="predecessor"/>  <!-- predecessor | leader (publish ~relay) -->
   <node pkg="oisac" type="follower_node" name="follower" output="screen">
     <param name="follower" value="$(arg follower)"/>
     <param name="mode" value="$(arg mode)"/>
@@ -19,5 +20,6 @@
     <param name="key_file" value="$(arg key_file)"/>
     <param name="key_clock" value="$(arg key_clock)"/>
     <param name="layout" value="$(arg layout)"/>
+    <param name="column_design" value="$(arg column_design)"/>
   </node>
 </launch>

@@ -7,6 +7,7 @@
   <arg name="key_file" default=""/>            <!-- shared link key; empty: $OISAC_KEY or none -->
   <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
   <arg name="layout" default=""/>              <!-- screen layout file (oisac layout); empty: built-in -->
+  <arg name="relay_topic" default=""/>         <!-- a follower's screen in a column: follower/relay -->
   <node pkg="oisac" type="leader_screen" name="leader_screen" output="screen">
     <param name="velocity_topic" value="$(arg velocity_topic)"/>
     <param name="velocity_type" value="$(arg velocity_type)"/>
@@ -16,5 +17,6 @@
     <param name="key_file" value="$(arg key_file)"/>
     <param name="key_clock" value="$(arg key_clock)"/>
     <param name="layout" value="$(arg layout)"/>
+    <param name="relay_topic" value="$(arg relay_topic)"/>
   </node>
 </launch>

@@ -3,7 +3,8 @@
        The simulated world (sim_pair with ~followers) moves every robot and renders each
        follower's camera on the screen of the robot ahead. The leader's screen shows its
        velocity; follower i, in namespace robot<i>, runs its follower node and a screen node of
-       its own showing its command to robot<i+1> (the predecessor-only design). robots: 3 to 6. -->
+       its own showing its command to robot<i+1>, and with column_design:=leader (the default)
+       also relaying the column leader's speed (oisac.control.column). robots: 3 to 6. -->
   <arg name="robots" default="3"/>
   <arg name="scenario" default="straight"/>
   <arg name="follower" default="oisac"/>
@@ -11,6 +12,8 @@
   <arg name="sim_time" default="false"/>
   <arg name="speed" default="1.0"/>
   <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
+  <arg name="column_design" default="leader"/>  <!-- leader | predecessor -->
+  <arg name="relay" value="$(eval 'follower/relay' if arg('column_design') == 'leader' else '')"/>
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
     <param name="scenario" value="$(arg scenario)"/>
@@ -30,11 +33,13 @@
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="column_design" value="$(arg column_design)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="relay_topic" value="$(arg relay)"/>
     </include>
   </group>
   <group ns="robot2" if="$(eval arg('robots') &gt; 2)">
@@ -42,11 +47,13 @@
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="column_design" value="$(arg column_design)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="relay_topic" value="$(arg relay)"/>
     </include>
   </group>
   <group ns="robot3" if="$(eval arg('robots') &gt; 3)">
@@ -54,11 +61,13 @@
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="column_design" value="$(arg column_design)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="relay_topic" value="$(arg relay)"/>
     </include>
   </group>
   <group ns="robot4" if="$(eval arg('robots') &gt; 4)">
@@ -66,11 +75,13 @@
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="column_design" value="$(arg column_design)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="relay_topic" value="$(arg relay)"/>
     </include>
   </group>
   <group ns="robot5" if="$(eval arg('robots') &gt; 5)">
@@ -78,6 +89,7 @@
       <arg name="follower" value="$(arg follower)"/>
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
+      <arg name="column_design" value="$(arg column_design)"/>
     </include>
   </group>
 </launch>
