@@ -23,9 +23,10 @@ from dataclasses import dataclass
 from oisac.errors import InputError
 from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
 
-__all__ = ["RELAY_EVERY", "ColumnLink", "ColumnParams"]
+__all__ = ["RELAY_EVERY", "RELAY_REPEATS", "ColumnLink", "ColumnParams", "RelaySchedule"]
 
 RELAY_EVERY = 4  # the predecessor-plus-leader design's cadence: 5 relays a second at 20 Hz
+RELAY_REPEATS = 2  # screen updates in a row that carry one relay
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,37 @@ class ColumnParams:
     def relays(self) -> bool:
         """The predecessor-plus-leader design is on."""
         return self.relay_every > 0
+
+
+class RelaySchedule:
+    """When a follower's screen shows a relay instead of its own velocity.
+
+    A relay every ``every`` screen updates, and at once when the leader's acceleration state
+    changes; each on :data:`RELAY_REPEATS` updates in a row, so that the screen shows it even
+    when its queue keeps only the newest message (the render takes longer than an update
+    period). The simulator's world and the ROS screen node both schedule with it.
+
+    Args:
+        every: Screen updates per relay (``ColumnParams.relay_every``, at least 2).
+    """
+
+    def __init__(self, every: int) -> None:
+        self.every = every
+        self._updates = 0
+        self._left = 0  # updates still to carry the relay
+        self._accel = 0  # the leader's acceleration state last relayed
+
+    def show(self, relay: Relay | None) -> bool:
+        """One screen update, with what the follower could relay now: whether it shows ``relay``."""
+        self._updates += 1
+        if relay is None:
+            return False
+        if self._updates % self.every == 0 or relay.accel != self._accel:
+            self._accel, self._left = relay.accel, RELAY_REPEATS
+        if self._left <= 0:
+            return False
+        self._left -= 1
+        return True
 
 
 @dataclass(frozen=True)

@@ -152,7 +152,7 @@ class Follower:
             return  # an older exposure arriving late changes nothing
         selected = self._select(t, result)
         self._newest = (t, selected, arrival)
-        if selected is not None and selected.packet is not None:
+        if self.config.column.relays and selected is not None and selected.packet is not None:
             self._column.heard(t, selected.packet)  # what it relays comes from every frame, at once
         if self._ekf is not None and selected is not None:
             self._ekf.add(t, selected.pose)  # the EKF updates on every frame
@@ -268,7 +268,7 @@ class Follower:
             self.u_hat = self._corroborated(self._gate.step(self.u_rx), seen)
             v_lead = self._column.leader_speed(t, cfg.actuation_delay)
             if v_lead is not None and self.u_hat[0] > 0:  # the leader's braking, relayed, caps the speed
-                self.u_hat = np.array([min(float(self.u_hat[0]), max(v_lead, 0.0)), self.u_hat[1]])
+                self.u_hat = np.array([min(float(self.u_hat[0]), v_lead), self.u_hat[1]])
         self.target = self._target(t, s_bar, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base

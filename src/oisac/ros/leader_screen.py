@@ -34,7 +34,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 
-from oisac.control.column import RELAY_EVERY
+from oisac.control.column import RELAY_EVERY, RelaySchedule
 from oisac.errors import OisacError
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Relay, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
@@ -80,9 +80,7 @@ class LeaderScreenNode:
         self.sub = rospy.Subscriber(
             topic, Odometry if self._odometry else Twist, self._on_velocity, queue_size=queue
         )
-        self._relays = 0  # relay messages received
-        self._relay_left = 0  # relay messages still to be shown
-        self._relayed_accel = 0
+        self._relays = RelaySchedule(RELAY_EVERY)  # which relay messages are shown
         relay_topic = str(rospy.get_param("~relay_topic", ""))
         if relay_topic:
             if self.mode is not Mode.DEFAULT:
@@ -114,12 +112,8 @@ class LeaderScreenNode:
             float(np.clip(v, -self.limits.v_max, self.limits.v_max)), int(accel), max(age, 0.0), int(hops)
         )
         with self._lock:
-            self._relays += 1
-            if self._relays % RELAY_EVERY == 0 or relay.accel != self._relayed_accel:
-                self._relayed_accel, self._relay_left = relay.accel, 2
-            if self._relay_left <= 0:
+            if not self._relays.show(relay):
                 return
-            self._relay_left -= 1
             seq = self._seq % SEQ_MODULUS
             self._seq += 1
             try:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from oisac.control.column import RelaySchedule
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, control_law
 from oisac.core.kinematics import world_leader
@@ -40,7 +41,6 @@ __all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World", "pose_behind"]
 
 CONTROL_DT = 0.1  # s, the paper's control period
 PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
-RELAY_REPEATS = 2  # publications in a row that carry one relay
 
 # after each control step: (hop index, time, hop, the leader's profile command, the set-point)
 RowHook = Callable[[int, float, "Hop", tuple[float, float], np.ndarray], None]
@@ -106,8 +106,7 @@ class Hop:
     frames: list[dict[str, float]] = field(default_factory=list)
     u_base: np.ndarray = field(default_factory=lambda: np.zeros(2))
     u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    relayed_accel: int = 0  # the leader's acceleration state this hop's screen last relayed
-    relay_left: int = 0  # publications still to carry the relay
+    relays: RelaySchedule | None = None  # when its own screen relays (None: predecessor-only)
 
     @property
     def pose(self) -> np.ndarray:
@@ -180,6 +179,8 @@ class World:
                 Body(base, pose),  # the first follower at the origin, each next one behind
                 frames=eye.frames,
             )
+            if config.column.relays:
+                hop.relays = RelaySchedule(config.column.relay_every)
             self.hops.append(hop)
             pose = pose_behind(pose, np.array(scenario.s0, dtype=np.float64))
         first = trials[0]
@@ -190,7 +191,6 @@ class World:
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
-        self._n_pub = 0  # publications so far (every ``column.relay_every``-th of a follower's is a relay)
         if scenario.start == "formation":
             self._start_in_formation()
 
@@ -270,23 +270,12 @@ class World:
         target = np.zeros(2) if stopped else np.array(self._profile(t)[:2])
         state = _state(target - self.u_lcmd)
         self.hops[0].ahead.publish(t + self.pipe_t0, float(self.u_lcmd[0]), float(self.u_lcmd[1]), state)
-        every = self.config.column.relay_every
         for hop, behind in zip(self.hops[:-1], self.hops[1:], strict=True):
             u = hop.brain.command
             state = _state(hop.brain.target - u)
-            relay = hop.brain.relay(t) if every else None
-            # a relay every ``relay_every`` publications, and at once when the leader's state
-            # changes; each on two publications in a row, so that the screen shows it even when
-            # its queue keeps only the newest message (T_tx is longer than a publication period)
-            due = self._n_pub % every == every - 1 if every else False
-            if relay is not None and (due or relay.accel != hop.relayed_accel):
-                hop.relayed_accel, hop.relay_left = relay.accel, RELAY_REPEATS
-            if relay is not None and hop.relay_left > 0:
-                hop.relay_left -= 1
-                behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state, relay)
-            else:
-                behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state)
-        self._n_pub += 1
+            relay = hop.brain.relay(t)  # None in the predecessor-only design
+            shown = relay if hop.relays is not None and hop.relays.show(relay) else None
+            behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state, shown)
 
     def _frame(
         self,
