@@ -55,7 +55,7 @@ from oisac.sim.camera_model import CameraEffects, CameraModel
 from oisac.sim.drive import SUBSTEP, Body, leader_command
 from oisac.sim.robot import KobukiBase, RobotModel
 from oisac.sim.scenario import builtin_scenarios, load_scenario
-from oisac.sim.world import pose_behind
+from oisac.sim.world import hop_seed, pose_behind
 
 __all__ = ["SimPairNode", "main"]
 
@@ -105,7 +105,7 @@ class SimPairNode:
         seed = int(rospy.get_param("~seed", sc.seed))
         # the same Turtlebot2 bases as the closed-loop simulator, drawn from the seed
         robot = RobotModel.turtlebot2()
-        trials = [robot.draw(seed if i == 0 else seed * 1000 + i) for i in range(n)]
+        trials = [robot.draw(hop_seed(seed, i + 1)) for i in range(n)]  # as the simulator's column
         limits = (robot.accel_max_v, robot.accel_max_w)
         self.followers: list[_Follower] = []
         pose = np.zeros(3)

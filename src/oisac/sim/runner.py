@@ -38,7 +38,7 @@ from oisac.link.receiver import RxResult
 from oisac.sim.adversary import Adversary
 from oisac.sim.robot import RobotModel, Trial
 from oisac.sim.scenario import Fault, Scenario
-from oisac.sim.world import CONTROL_DT, Hop, World
+from oisac.sim.world import CONTROL_DT, Hop, World, hop_seed
 
 __all__ = ["RunLog", "simulate", "simulate_column", "steady_errors", "summary"]
 
@@ -248,13 +248,6 @@ def simulate_column(
     )
 
 
-def _hop_seed(seed: int, index: int) -> int:
-    """The trial seed of the column's follower ``index`` (1: the run's own seed)."""
-    if index == 1:
-        return seed
-    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
-
-
 def _run(
     scenario: Scenario,
     follower: str,
@@ -278,7 +271,7 @@ def _run(
     if scenario.start == "formation":  # already in formation: no hand placement of the start
         applied = applied.with_(s0=scenario.s0)
     scenario = applied
-    trials = [trial, *(robot.draw(_hop_seed(base_seed, i)) for i in range(2, followers + 1))]
+    trials = [trial, *(robot.draw(hop_seed(base_seed, i)) for i in range(2, followers + 1))]
     for log, hop_trial in zip(logs, trials, strict=True):
         log.scenario, log.robot, log.trial = scenario, robot, hop_trial
     config, ekf_settings = _config(scenario, follower, robot, ekf_settings, key)

@@ -37,13 +37,20 @@ from oisac.sim.eye import Eye
 from oisac.sim.robot import FrameLatency, KobukiBase, Odometry, RobotModel, Trial
 from oisac.sim.scenario import Fault, Scenario
 
-__all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World", "pose_behind"]
+__all__ = ["CONTROL_DT", "SUBSTEP", "Hop", "World", "hop_seed", "pose_behind"]
 
 CONTROL_DT = 0.1  # s, the paper's control period
 PIPE_T0 = 1.0  # s of screen history before t = 0 at a formation start
 
 # after each control step: (hop index, time, hop, the leader's profile command, the set-point)
 RowHook = Callable[[int, float, "Hop", tuple[float, float], np.ndarray], None]
+
+
+def hop_seed(seed: int, index: int) -> int:
+    """The trial seed of a column's follower ``index`` (1: the run's own seed)."""
+    if index == 1:
+        return seed
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
 def pose_behind(ahead: np.ndarray, s0: np.ndarray) -> np.ndarray:
