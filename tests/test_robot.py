@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from oisac.estimation.leader import LeaderEkfSettings
 from oisac.experiments.formation import braking_distance
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
@@ -205,7 +206,8 @@ def test_ideal_robot_reproduces_the_old_log_bit_for_bit(geometric_sensor, follow
     # "trusted" column left out)
     sc = _short_braking()
     sc = sc.with_(follower=replace(sc.follower, crosscheck=False, safety=False))
-    log = simulate(sc, follower, seed=3, robot=RobotModel.ideal())
+    # the EKF with the settings it had then (the untuned defaults)
+    log = simulate(sc, follower, seed=3, robot=RobotModel.ideal(), ekf_settings=LeaderEkfSettings())
     digest, values = OLD[follower]
     for name, hexes in values.items():
         assert [log.rows[i][name].hex() for i in (10, 30, 50)] == hexes.split(",")

@@ -252,9 +252,9 @@ def tune_ekf(
 
     check_int(workers, "--workers", 1, 1024)
     engine = Sweep.from_args(workers, scheduler)
-    from importlib import resources
+    from oisac.estimation.tuned import tuned_path
 
-    output_file(out_path or Path(str(resources.files("oisac.scenarios") / et.TUNED_FILE)), "--out")
+    output_file(out_path or tuned_path(), "--out")
     n = len(et.ekf_grid()) * (
         len(et.TUNE_SCENARIOS) * len(et.TUNE_SEEDS) + len(fm.BRAKING_LEVELS) * len(et.BEST_ON_TEST_SEEDS)
     )

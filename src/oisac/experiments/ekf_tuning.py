@@ -10,15 +10,14 @@ from __future__ import annotations
 import itertools
 import json
 from collections.abc import Callable
-from dataclasses import asdict, fields
-from importlib import resources
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from oisac.errors import ConfigError
 from oisac.estimation.leader import LeaderEkfSettings
+from oisac.estimation.tuned import best_on_test_ekf, load_tuned, tuned_ekf, tuned_path
 from oisac.experiments.formation import (
     BRAKING_LEVELS,
     BRAKING_SEED0,
@@ -48,7 +47,6 @@ EKF_GRID_R = ((0.002, 0.005), (0.005, 0.01), (0.02, 0.04))  # (r_xy m, r_gamma r
 TUNE_SCENARIOS = ("tune_speeds", "tune_arc")  # holdable set-points, not in the test set
 TUNE_SEEDS = (2000, 2001)  # distinct from every test trial's seed
 BEST_ON_TEST_SEEDS = (BRAKING_SEED0, BRAKING_SEED0 + 1)  # test trials, for the labelled best-on-test
-TUNED_FILE = "ekf_tuned.json"
 
 
 def ekf_grid() -> list[LeaderEkfSettings]:
@@ -166,52 +164,16 @@ def tune_ekf(
     return out
 
 
-def _tuned_path() -> Path:
-    return Path(str(resources.files("oisac.scenarios") / TUNED_FILE))
-
-
 def write_tuned_ekf(
     path: Path | None = None, workers: int | Sweep = 1, progress: Callable[[int], object] | None = None
 ) -> dict[str, Any]:
     """Run :func:`tune_ekf` and write its result (default: the package's ``ekf_tuned.json``)."""
     doc = tune_ekf(workers, progress)
-    target = path or _tuned_path()
+    target = path or tuned_path()
     target.write_text(json.dumps(doc, indent=1) + "\n")
     return doc
 
 
-def _load_tuned(path: Path | None = None) -> dict[str, Any]:
-    p = path or _tuned_path()
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ConfigError(f"cannot read the tuned EKF settings {p}: {err} (run `oisac tune-ekf`)") from None
-    if not isinstance(doc, dict):
-        raise ConfigError(f"{p}: not a JSON object")
-    return doc
-
-
-def _settings_from(doc: dict[str, Any], key: str, source: str) -> LeaderEkfSettings:
-    raw = doc.get(key)
-    names = {f.name for f in fields(LeaderEkfSettings)}
-    if not isinstance(raw, dict) or not set(raw) <= names:
-        raise ConfigError(f"{source}: {key} must be an object with fields of LeaderEkfSettings")
-    try:
-        return LeaderEkfSettings(**raw)
-    except Exception as err:  # InputError from the settings' own checks
-        raise ConfigError(f"{source}: {key}: {err}") from None
-
-
-def tuned_ekf(path: Path | None = None) -> LeaderEkfSettings:
-    """The tuned EKF settings (``ekf_tuned.json`` in the package unless ``path``)."""
-    return _settings_from(_load_tuned(path), "tuned", str(path or TUNED_FILE))
-
-
-def best_on_test_ekf(path: Path | None = None) -> LeaderEkfSettings:
-    """The best EKF setting found on the test scenarios themselves (for the labelled second ratio)."""
-    return _settings_from(_load_tuned(path), "best_on_test", str(path or TUNED_FILE))
-
-
 def tuned_ekf_document(path: Path | None = None) -> dict[str, Any]:
     """The whole tuned-settings file (settings, grid, how each was chosen)."""
-    return _load_tuned(path)
+    return load_tuned(path)

@@ -59,6 +59,7 @@ from oisac.control.column import RELAY_EVERY, ColumnParams
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.freshness import FreshnessParams
 from oisac.errors import OisacError
+from oisac.estimation.tuned import tuned_ekf
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
@@ -139,6 +140,8 @@ class FollowerNode:
                 raise rospy.ROSInitException(f"~column_design must be predecessor or leader, got {design!r}")
             if design == "leader":
                 common["column"] = ColumnParams(relay_every=RELAY_EVERY)
+        if kind == "ekf":
+            common["ekf"] = tuned_ekf()  # the benchmark as tuned (oisac tune-ekf), as in the simulator
         try:
             self.config = FollowerConfig.for_kind(kind, **common)
         except OisacError as err:

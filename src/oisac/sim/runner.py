@@ -31,6 +31,7 @@ from oisac.control.visibility import check_visibility
 from oisac.core.kinematics import relative_pose
 from oisac.errors import InputError
 from oisac.estimation.leader import LeaderEkfSettings
+from oisac.estimation.tuned import tuned_ekf
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import Mode
@@ -149,9 +150,8 @@ def simulate(
             closed-form pose, symmetric smoother, its gate, no prediction; the scenario's
             ``[follower]`` options do not apply to it) or ``"ekf"`` (EKF-estimated velocity).
             :meth:`FollowerConfig.for_kind` defines each.
-        ekf_settings: Noise settings of the EKF follower (the untuned defaults if None; the
-            experiments and ``oisac run`` pass the tuned ones, see
-            :func:`oisac.experiments.ekf_tuning.tuned_ekf`).
+        ekf_settings: Noise settings of the EKF follower (the tuned ones if None:
+            :func:`oisac.estimation.tuned.tuned_ekf`, as ``oisac tune-ekf`` wrote them).
         seed: Overrides the scenario's seed (camera noise and every physical draw of the trial).
         all_frames: Render and decode every camera frame. By default only the frames the
             controller uses are: the newest one to arrive before each control step (the
@@ -310,7 +310,8 @@ def _config(
     """The follower's settings for a run (the scenario's options, the robot's delays)."""
     fs = scenario.follower
     limits = VelocityLimits()
-    ekf_settings = ekf_settings or LeaderEkfSettings()
+    if ekf_settings is None:  # the tuned benchmark (the defaults only where the EKF does not run)
+        ekf_settings = tuned_ekf() if follower == "ekf" else LeaderEkfSettings()
     common: dict[str, Any] = {
         "period": CONTROL_DT,
         "hold_time": fs.hold_time,
