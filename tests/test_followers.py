@@ -165,7 +165,13 @@ def test_braking_summary_headline_and_markdown():
     runs = [
         {"v_l": v, "follower": f, "seed": s, "braking_distance_m": d * v + 0.001 * s, "offset_m": 0.0}
         for v in (0.3, 0.6)
-        for f, d in (("oisac", 0.05), ("paper", 0.1), ("ekf", 0.3), ("ekf_best", 0.2))
+        for f, d in (
+            ("oisac", 0.05),
+            ("oisac_unplanned", 0.08),
+            ("paper", 0.1),
+            ("ekf", 0.3),
+            ("ekf_best", 0.2),
+        )
         for s in (0, 1)
     ]
     levels = braking_levels(runs)
@@ -173,6 +179,8 @@ def test_braking_summary_headline_and_markdown():
     assert r["oisac_mean_m"] == pytest.approx(0.03 + 0.0005)
     assert r["ratio_vs_tuned_ekf"] == pytest.approx(r["ekf_mean_m"] / r["oisac_mean_m"])
     assert r["oisac_std_m"] == pytest.approx(np.std([0.03, 0.031], ddof=1))
+    assert r["unplanned_ratio_vs_tuned_ekf"] == pytest.approx(r["ekf_mean_m"] / r["oisac_unplanned_mean_m"])
+    assert r["oisac_command_mean_m"] is None  # a follower with no runs: no figure
     one = braking_levels([run for run in runs if run["seed"] == 0])
     assert one[0]["oisac_std_m"] is None  # no spread over one sample
     m = {
@@ -189,6 +197,8 @@ def test_braking_summary_headline_and_markdown():
         "braking_max_m",
         "braking_ratio_vs_tuned_ekf_min",
         "braking_ratio_vs_best_ekf_min",
+        "braking_unplanned_max_m",
+        "braking_unplanned_ratio_vs_tuned_ekf_min",
         "paper_follower_braking_max_m",
         "paper_follower_ratio_vs_tuned_ekf_min",
         "braking_trial_std_m_median",
@@ -197,6 +207,7 @@ def test_braking_summary_headline_and_markdown():
         "robot_model",
     }
     assert h["braking_max_m"] == pytest.approx(r["oisac_mean_m"]) and h["circle_position_max_abs_m"] == 0.006
+    assert h["braking_unplanned_max_m"] == pytest.approx(r["oisac_unplanned_mean_m"])
     assert h["robot_model"]["latency_mean"] == RobotModel.turtlebot2().latency_mean
     assert json_ready({"a": math.nan, "b": [math.inf, np.float64(1.5)], "c": np.int64(2)}) == {
         "a": None,
@@ -210,7 +221,7 @@ def test_braking_sweep_labels_every_follower_and_shares_identical_ekf_runs():
     tuned = et.tuned_ekf()
     rows = fm.braking_sweep({"ekf": tuned, "ekf_best": tuned}, levels=(0.2,), trials=1)
     by = {r["follower"]: r for r in rows}
-    assert set(by) == {"oisac", "paper", "ekf", "ekf_best"}
+    assert set(by) == {"oisac", "oisac_unplanned", "oisac_command", "paper", "ekf", "ekf_best"}
     assert by["ekf_best"]["braking_distance_m"] == by["ekf"]["braking_distance_m"]
     assert all(r["v_l"] == 0.2 and r["seed"] == fm.BRAKING_SEED0 for r in rows)
     assert by["oisac"]["braking_distance_m"] < by["ekf"]["braking_distance_m"]

@@ -277,6 +277,54 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
     assert "/paper_follower/diagnostics" in topics  # configured and running
 
 
+def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
+    """A planned stop 2 s ahead: shown as plan packets from 1 s before it is due, counting down."""
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Float32MultiArray
+
+    from oisac.link.receiver import Receiver
+
+    _, start = ros_env
+    start("oisac.ros.leader_screen", "plan_screen", velocity_topic="plan_vel", plan_topic="plan_next")
+    frames: list[tuple[float, Image]] = []
+    sub = rospy.Subscriber(
+        "/plan_screen/frame", Image, lambda m: frames.append((rospy.get_time(), m)), queue_size=500
+    )
+    vel = rospy.Publisher("/plan_vel", Twist, queue_size=10)
+    plan = rospy.Publisher("/plan_next", Float32MultiArray, queue_size=1, latch=True)
+    _wait_for_subscriber(vel)
+    _wait_for_subscriber(plan)
+    deadline = time.monotonic() + 30
+    while sub.get_num_connections() == 0:
+        assert time.monotonic() < deadline, "frame topic never connected"
+        time.sleep(0.1)
+    rate = rospy.Rate(20)
+    msg = Twist()
+    msg.linear.x = 0.3
+    t_plan = None
+    for k in range(70):  # 3.5 s at 20 Hz
+        if k == 10:
+            plan.publish(Float32MultiArray(data=[0.0, 2.0]))
+            t_plan = rospy.get_time()
+        vel.publish(msg)
+        rate.sleep()
+    time.sleep(1.0)
+    assert t_plan is not None
+    rx = Receiver()
+    got = [(t, rx.receive(image_to_array(m)).packet) for t, m in frames]
+    plans = [(t, p.plan) for t, p in got if p is not None and p.plan is not None]
+    own = [p for _, p in got if p is not None and p.own_velocity]
+    assert len(own) > 40 and all(abs(p.v - 0.3) < 1e-3 for p in own)
+    assert len(plans) >= 6  # about 1 s of every fourth update twice, and the first at once
+    for t, p in plans:
+        assert p.accel == -1 and abs(p.v) < 1e-3
+        due = 2.0 - (t - t_plan)  # when shown, the stop was due in about this many seconds
+        assert 0.0 <= p.lead <= 1.0 + 0.02 and abs(p.lead - due) < 0.25
+    assert all(t - t_plan >= 0.9 for t, _ in plans)  # nothing before the horizon
+    leads = [p.lead for _, p in plans]
+    assert leads == sorted(leads, reverse=True)  # counting down to the stop
+
+
 def _short_scenario(tmp_path):
     """A 6 s scenario file: the leader drives at 0.1 m/s from 0.9 m ahead."""
     short = tmp_path / "short.toml"

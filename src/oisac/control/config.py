@@ -64,6 +64,9 @@ class FollowerConfig:
         column: The column design (:mod:`oisac.control.column`): whether this follower's
             screen relays the column leader's speed behind it, and uses the relays of the robot
             ahead (default: predecessor-only, no relays).
+        plans: Take the leader's plan packets (:mod:`oisac.control.preview`): a planned
+            slow-down caps the velocity feed-forward from the moment it is due. Only a leader
+            whose planner shows its plans sends them (default mode only).
     """
 
     kind: str = "oisac"
@@ -89,6 +92,7 @@ class FollowerConfig:
     track: TrackParams = field(default_factory=TrackParams)
     freshness: FreshnessParams = field(default_factory=FreshnessParams)
     column: ColumnParams = field(default_factory=ColumnParams)
+    plans: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -127,6 +131,7 @@ class FollowerConfig:
             InputError: ``common`` names a defining field.
         """
         fixed = {"kind", "link_mode", "estimator", "brake_decel", "predict", "gate", "crosscheck", "safety"}
+        fixed.add("plans")
         clash = sorted(fixed & set(common))
         if clash:
             raise InputError(f"the paper follower fixes {', '.join(clash)}")
@@ -140,6 +145,7 @@ class FollowerConfig:
             gate="paper",
             crosscheck=False,
             safety=False,
+            plans=False,
             **common,
         )
 

@@ -40,6 +40,7 @@ from oisac.control.ekf_runner import EkfRunner
 from oisac.control.freshness import PacketFreshness, StepClock
 from oisac.control.gate import PaperGate, PlausibilityGate
 from oisac.control.law import control_law
+from oisac.control.preview import PlanLink
 from oisac.control.safety import SafetyFilter, SafetyParams
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.sources import Selected, SourceMonitor
@@ -114,6 +115,7 @@ class Follower:
             else None
         )
         self._column = ColumnLink(config.column, config.link_latency, lim.dv_max)
+        self._plan = PlanLink(config.link_latency, lim.dv_max)
         self._clock = StepClock(config.freshness)
         self._packets = PacketFreshness(replace(config.freshness, counter_rate=config.leader_rate))
         self._coast: tuple[float, np.ndarray] | None = None  # (since, command) of a moving start
@@ -217,6 +219,7 @@ class Follower:
         self._packets.reset()
         self._sources.reset()
         self._column.reset()
+        self._plan.reset()
         if self._ekf is not None:
             self._ekf.reset()
         self.u_rx, self.fresh, self.target = None, False, np.zeros(2)
@@ -269,6 +272,9 @@ class Follower:
             v_lead = self._column.leader_speed(t, cfg.actuation_delay)
             if v_lead is not None and self.u_hat[0] > 0:  # the leader's braking, relayed, caps the speed
                 self.u_hat = np.array([min(float(self.u_hat[0]), v_lead), self.u_hat[1]])
+            v_plan = self._plan.speed_cap(t + cfg.actuation_delay) if cfg.plans else None
+            if v_plan is not None and self.u_hat[0] > v_plan:  # so does its planned braking, when due
+                self.u_hat = np.array([v_plan, self.u_hat[1]])
         self.target = self._target(t, s_bar, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
@@ -284,7 +290,7 @@ class Follower:
         self._last_seen = t
         self.fresh = True
         packet = got.packet
-        relayed = packet is not None and packet.relay is not None
+        relayed = packet is not None and not packet.own_velocity
         if packet is None or not (relayed or (math.isfinite(packet.v) and math.isfinite(packet.omega))):
             return
         if cfg.crosscheck:
@@ -296,6 +302,9 @@ class Follower:
         elif packet.seq is not None and packet.seq == self._last_seq:
             return  # the same frame again: nothing new from the leader
         self._last_seq = packet.seq
+        if packet.plan is not None:
+            self._plan.heard(got.stamp, packet.plan, float(self.u_hat[0]))  # the leader's speed as last used
+            return  # the leader's next steps: no velocity of its own
         if relayed:
             return  # the column's leader, not the robot ahead (taken in observe): no velocity of its own
         self._last_packet = t

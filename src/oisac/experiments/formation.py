@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from oisac.control.preview import PLAN_HORIZON
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.sim.display import DisplayPipeline, DisplaySettings
@@ -144,12 +145,14 @@ def braking_offset(log: RunLog, window: float = 2.0) -> float:
     return float(np.mean(log.column("x_bar")[sel] - log.column("x")[sel])) if sel.any() else math.nan
 
 
-def braking_scenario(v: float, base: Scenario | None = None) -> Scenario:
+def braking_scenario(v: float, base: Scenario | None = None, plan_horizon: float = 0.0) -> Scenario:
     """A braking trial at leader speed ``v`` (m/s): in formation at the start, then a stop.
 
     Both robots start driving at ``v`` with the follower at the set-point (the paper's trials
     drive "until the formation stabilizes"), drive ``BRAKING_DRIVE_S`` s, and the leader brakes
-    at 0.5 m/s^2 to a stop held for ``BRAKING_STOP_S`` s. Named ``braking_v<v>``.
+    at 0.5 m/s^2 to a stop held for ``BRAKING_STOP_S`` s. Named ``braking_v<v>``. With a
+    ``plan_horizon`` (s) the leader's screen shows its planned stop that long ahead (a stop its
+    planner scheduled, :mod:`oisac.control.preview`); with 0 the stop comes unannounced.
     """
     base = base or builtin_scenarios()["braking"]
     s_bar = base.segments[0].s_bar
@@ -159,7 +162,28 @@ def braking_scenario(v: float, base: Scenario | None = None) -> Scenario:
         s0=s_bar,
         start="formation",
         segments=(Segment(BRAKING_DRIVE_S, v, 0.0, s_bar), Segment(BRAKING_STOP_S, 0.0, 0.0, s_bar)),
+        plan_horizon=plan_horizon,
     )
+
+
+def braking_variants(v: float) -> list[tuple[str, Scenario, str]]:
+    """The followers of a braking level: ``(label, scenario, follower kind)``.
+
+    ``oisac``: a planned stop, shown :data:`~oisac.control.preview.PLAN_HORIZON` s ahead;
+    ``oisac_unplanned``: the same follower, the stop unannounced (it learns of it from the
+    leader's acceleration state and velocity); ``oisac_command``: unannounced and without
+    prediction (the leader's velocity command alone). ``paper`` and ``ekf``: the planned stop's
+    scenario (neither reads plans: the paper's link cannot carry them, the EKF reads no packets).
+    """
+    planned = braking_scenario(v, plan_horizon=PLAN_HORIZON)
+    unplanned = braking_scenario(v)
+    return [
+        ("oisac", planned, "oisac"),
+        ("oisac_unplanned", unplanned, "oisac"),
+        ("oisac_command", unplanned.with_(follower={"predict": False}), "oisac"),
+        ("paper", planned, "paper"),
+        ("ekf", planned, "ekf"),
+    ]
 
 
 Job = tuple[Scenario, str, LeaderEkfSettings | None, int]
@@ -314,7 +338,8 @@ def braking_sweep(
         store: Where each finished trial is kept (and looked for first, when resuming).
 
     Returns:
-        One row per run: ``v_l``, ``follower`` (oisac, paper or an EKF label), ``seed``,
+        One row per run: ``v_l``, ``follower`` (a label of :func:`braking_variants`, or an EKF
+        label), ``seed``,
         ``braking_distance_m``, ``offset_m`` (:func:`braking_offset`) and ``beyond_offset_m``
         (how much further below the set-point the follower came than it stood before braking:
         what braking adds, also for a follower that trails behind a leader at its own speed cap).
@@ -327,11 +352,13 @@ def braking_sweep(
     labels: list[str] = []
     jobs: list[Job] = []
     for v in levels:
-        sc = braking_scenario(v)
-        for label, settings in (("oisac", None), ("paper", None), *ekfs.items()):
-            if settings is not None and first_label[settings] != label:
-                continue
-            kind = label if settings is None else "ekf"
+        variants = braking_variants(v)
+        ekf_sc = variants[-1][1]
+        runs: list[tuple[str, Scenario, str, LeaderEkfSettings | None]] = [
+            (label, sc, kind, None) for label, sc, kind in variants[:-1]
+        ]
+        runs += [(label, ekf_sc, "ekf", s) for label, s in ekfs.items() if first_label[s] == label]
+        for label, sc, kind, settings in runs:
             for k in range(trials):
                 jobs.append((sc, kind, settings, BRAKING_SEED0 + k))
                 labels.append(label)

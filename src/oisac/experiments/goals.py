@@ -9,7 +9,7 @@ import numpy as np
 
 __all__ = ["BRAKING_FOLLOWERS", "braking_levels", "cell", "fmt", "goals", "headline", "num"]
 
-BRAKING_FOLLOWERS = ("oisac", "paper", "ekf", "ekf_best")
+BRAKING_FOLLOWERS = ("oisac", "oisac_unplanned", "oisac_command", "paper", "ekf", "ekf_best")
 
 
 def _ratio(num: float | None, den: float | None) -> float | None:
@@ -24,7 +24,8 @@ def braking_levels(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ``<follower>_std_m`` is None with one trial (no spread over one sample). Ratios are the
     EKF's mean over the follower's (None when the follower's mean is 0): ``ratio_vs_tuned_ekf``
     and ``ratio_vs_best_ekf`` for oisac, ``paper_ratio_vs_tuned_ekf`` and
-    ``paper_ratio_vs_best_ekf`` for the paper's follower.
+    ``paper_ratio_vs_best_ekf`` for the paper's follower, ``unplanned_ratio_vs_tuned_ekf`` and
+    ``unplanned_ratio_vs_best_ekf`` for oisac on an unannounced stop.
     """
     rows = []
     for v in sorted({r["v_l"] for r in runs}):
@@ -45,6 +46,8 @@ def braking_levels(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row["ratio_vs_best_ekf"] = _ratio(row["ekf_best_mean_m"], row["oisac_mean_m"])
         row["paper_ratio_vs_tuned_ekf"] = _ratio(row["ekf_mean_m"], row["paper_mean_m"])
         row["paper_ratio_vs_best_ekf"] = _ratio(row["ekf_best_mean_m"], row["paper_mean_m"])
+        row["unplanned_ratio_vs_tuned_ekf"] = _ratio(row["ekf_mean_m"], row["oisac_unplanned_mean_m"])
+        row["unplanned_ratio_vs_best_ekf"] = _ratio(row["ekf_best_mean_m"], row["oisac_unplanned_mean_m"])
         rows.append(row)
     return rows
 
@@ -68,6 +71,8 @@ def headline(m: dict[str, Any]) -> dict[str, Any]:
         "braking_max_m": _max([r["oisac_mean_m"] for r in br]),
         "braking_ratio_vs_tuned_ekf_min": _min([r["ratio_vs_tuned_ekf"] for r in br]),
         "braking_ratio_vs_best_ekf_min": _min([r["ratio_vs_best_ekf"] for r in br]),
+        "braking_unplanned_max_m": _max([r["oisac_unplanned_mean_m"] for r in br]),
+        "braking_unplanned_ratio_vs_tuned_ekf_min": _min([r["unplanned_ratio_vs_tuned_ekf"] for r in br]),
         "paper_follower_braking_max_m": _max([r["paper_mean_m"] for r in br]),
         "paper_follower_ratio_vs_tuned_ekf_min": _min([r["paper_ratio_vs_tuned_ekf"] for r in br]),
         "braking_trial_std_m_median": float(np.median(stds)) if stds else None,
@@ -119,12 +124,15 @@ def goals(m: dict[str, Any]) -> list[dict[str, Any]]:
     return [
         {"goal": "circle (holdable set-point), oisac, after convergence: |eps_x|, |eps_y| <= 0.01 m and |eps_gamma| <= 0.02 rad",
          "measured": f"{pos:.4f} m, {head:.4f} rad", "met": pos <= 0.01 and head <= 0.02},
-        {"goal": "braking: oisac's mean <= 0.04 m at every level 0.1-0.6 m/s (paper: 0.08 m)",
+        {"goal": "braking: oisac's mean <= 0.04 m at every level 0.1-0.6 m/s (paper: 0.08 m); the stop planned and shown 1 s ahead",
          "measured": num(worst, ".4f", " m (worst level)"), "met": worst is not None and worst <= 0.04},
         {"goal": "braking: oisac >= 3x shorter than the tuned EKF at every level",
          "measured": num(ratio, ".2f", "x (smallest ratio)"), "met": ratio is not None and ratio >= 3.0},
         {"goal": "braking: oisac against the best EKF setting found ON THE TEST scenarios (reported, no target)",
          "measured": num(ratio_best, ".2f", "x (smallest ratio)"), "met": None},
+        {"goal": "braking, the stop unannounced (no plan): oisac's worst mean and its smallest ratio to the tuned EKF (reported, no target)",
+         "measured": num(h["braking_unplanned_max_m"], ".4f", " m, ") + num(h["braking_unplanned_ratio_vs_tuned_ekf_min"], ".2f", "x"),
+         "met": None},
         {"goal": "braking: the paper's follower <= 0.08 m at every level (paper Fig. 4)",
          "measured": num(paper, ".4f", " m (worst level)"), "met": paper is not None and paper <= 0.08},
         {"goal": "braking: the paper's follower 3-5x shorter than the tuned EKF (paper Fig. 4)",

@@ -20,8 +20,9 @@ from oisac.experiments import ekf_tuning as et
 from oisac.experiments import formation as fm
 from oisac.experiments import link_bench as lb
 from oisac.experiments import trials as tr
-from oisac.experiments.goals import BRAKING_FOLLOWERS, braking_levels, cell, fmt, goals, headline, num
+from oisac.experiments.goals import braking_levels, cell, fmt, goals, headline
 from oisac.experiments.plots import plot_braking, plot_run_pair
+from oisac.experiments.report_braking import braking_section
 from oisac.experiments.report_io import _atomic_json, json_ready, machine_line, trials_section, write_log_csv
 from oisac.experiments.security import forgery_campaign
 from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep, Task, engine_for, task_key
@@ -327,71 +328,7 @@ def _report(m: dict[str, Any], link_table: str) -> str:
                 f"| {e['eps_x_rms']:.4f} | {e['eps_y_rms']:.4f} | {e['eps_gamma_rms']:.4f} |"
             )
     lines += ["", "![circle](circle.png)", "", "![circle, holdable](circle_feasible.png)", ""]
-    b = m["braking"]
-    rm = m["robot_model"]
-    _display_delay_s = (
-        float(m["display_delay"][0]["mean_delay_s"]) + 0.025
-    )  # plus the wait for the next publication
-    _cam_s = float(rm["latency_mean"])
-    _base_s = float(rm["follower_tau"]) + float(rm["dead_time"])
-    _tau_s = _display_delay_s + _cam_s + 0.05 + _base_s
-    lines += [
-        "## Experiment 2: braking distance",
-        "",
-        f"{b['trials']} trials per level (seeds {fm.BRAKING_SEED0}...), mean +- standard deviation over the trials. Each trial",
-        f"starts in formation (both robots driving at v_l, the follower at its set-point), drives {b['drive_s']:.0f} s, and",
-        f"the leader brakes at 0.5 m/s^2 to a stop ({b['stop_s']:.0f} s). Braking distance: the largest shortfall of the true",
-        "x below its set-point after the braking moment (SPEC), including the standing offset that calibration",
-        "errors leave before braking (its mean is the `offset` column). `ekf_best` is the EKF setting best on these",
-        "test trials themselves. Ratios: EKF mean / follower mean.",
-        "",
-        "| v_l (m/s) | oisac (m) | paper (m) | EKF tuned (m) | EKF best-on-test (m) | oisac offset (m) | EKF / oisac | EKF best / oisac | EKF / paper | EKF best / paper |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in b["levels"]:
-        cells = [f"{r['v_l']:.1f}"]
-        for fol in BRAKING_FOLLOWERS:
-            sd = r[f"{fol}_std_m"]
-            cells.append(num(r[f"{fol}_mean_m"], ".4f") + ("" if sd is None else f" +- {sd:.4f}"))
-        cells.append(num(r["oisac_offset_mean_m"], "+.4f"))
-        for key in (
-            "ratio_vs_tuned_ekf",
-            "ratio_vs_best_ekf",
-            "paper_ratio_vs_tuned_ekf",
-            "paper_ratio_vs_best_ekf",
-        ):
-            cells.append(num(r[key], ".2f", "x"))
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "What braking adds beyond the standing offset (mean of the braking distance minus the mean shortfall in the",
-        "2 s before braking, per trial, floored at 0; at 0.6 m/s a follower whose base is slower than the leader's",
-        "trails behind at its own 0.6 m/s cap, and the oisac and EKF followers hold the gap their safety filter",
-        "needs to survive a dead stop (0.40 m + 0.6 m/s x 0.27 s + 0.6^2 / 2 m = 0.74 m, plus the pose errors),",
-        "none of which the SPEC's braking distance counts):",
-        "",
-        "| v_l (m/s) | oisac (m) | paper (m) | EKF tuned (m) | EKF best-on-test (m) |",
-        "|---|---|---|---|---|",
-    ]
-    lines += [
-        f"| {r['v_l']:.1f} | "
-        + " | ".join(num(r.get(f"{fol}_beyond_offset_mean_m"), ".4f") for fol in BRAKING_FOLLOWERS)
-        + " |"
-        for r in b["levels"]
-    ]
-    lines += [
-        "",
-        "The paper (Fig. 4): its follower brakes within 0.08 m at every level, 3-5x shorter than its EKF benchmark.",
-        "Where the paper follower here does not reach that, the reason is arithmetic: a follower that brakes no harder",
-        "than the leader (the symmetric 0.5 m/s^2 smoother) and learns of the braking tau seconds late falls v_l * tau",
-        f"behind. Here tau = display ({_display_delay_s:.3f} s) + camera latency ({_cam_s:.3f} s) + half a control period",
-        f"(0.05 s) + base dead time and lag ({_base_s:.3f} s) = {_tau_s:.2f} s, i.e. {_tau_s * 0.3:.3f} m at 0.3 m/s and",
-        f"{_tau_s * 0.6:.3f} m at 0.6 m/s. The paper's <= 0.08 m at 0.6 m/s needs tau <= 0.13 s, or braking harder than",
-        "the leader, which oisac does (1.0 m/s^2) together with predicting the leader's velocity over the delay.",
-        "",
-        "![braking](braking.png)",
-        "",
-    ]
+    lines += braking_section(m)
     if "trials" in m:
         lines += trials_section(m["trials"])
     lines += [

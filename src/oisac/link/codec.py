@@ -3,8 +3,11 @@
 Default mode: a 40-bit payload ``[version:2][auth:1][relay:1][seq:12][v:10][omega:10]
 [a_v:2][a_omega:2]`` (the leader's acceleration states, two's complement -1/0/+1), or, with the
 relay flag set, a follower's relay of the column's leader
-``[version:2][auth:1][relay:1][seq:12][v:10][a_v:2][age:7][hops:3][reserved:2]`` (age in
-:data:`~oisac.link.packet.RELAY_AGE_STEP` units, rounded up), then a 24-bit
+``[version:2][auth:1][relay:1][seq:12][v:10][a_v:2][age:7][hops:3][kind:2]`` (age in
+:data:`~oisac.link.packet.RELAY_AGE_STEP` units, rounded up; kind 0). The same layout with kind 1
+is a plan packet, a speed change the robot's planner has scheduled: ``v`` the speed it changes
+to, ``a_v`` the direction, the age field the lead until the change (same units, rounded down)
+and no hops. Kinds 2 and 3 are reserved. Then a 24-bit
 check (CRC-24, or with a key the truncated MAC), Reed-Solomon RS(12, 8) over bytes, 96 coded
 bits. A corrupted frame is rejected unless it happens to pass both the Reed-Solomon decoder and
 the check.
@@ -39,6 +42,7 @@ from oisac.link.packet import (
     SEQ_BITS,
     SEQ_MODULUS,
     Packet,
+    Plan,
     Relay,
     VelocityLimits,
     dequantise,
@@ -86,22 +90,35 @@ def _accel_code(state: int) -> int:
     return state & 0b11  # two's complement in two bits: -1 -> 0b11
 
 
-def _relay_payload(packet: Packet, relay: Relay, limits: VelocityLimits, authenticated: bool) -> bytes:
-    age = min(math.ceil(relay.age / RELAY_AGE_STEP - 1e-9), (1 << _AGE_BITS) - 1)  # rounded up, never fresher
+_KIND_RELAY = 0
+_KIND_PLAN = 1
+
+
+def _relay_payload(packet: Packet, limits: VelocityLimits, authenticated: bool) -> bytes:
+    """A relay or plan packet's payload (the relay layout; the kind in its last two bits)."""
+    relay, plan = packet.relay, packet.plan
+    if relay is not None:
+        steps = math.ceil(relay.age / RELAY_AGE_STEP - 1e-9)  # rounded up, never fresher
+        v, accel, hops, kind = relay.v, relay.accel, min(relay.hops, RELAY_HOPS_MAX), _KIND_RELAY
+    elif plan is not None:
+        steps = math.floor(plan.lead / RELAY_AGE_STEP + 1e-9)  # rounded down, never later
+        v, accel, hops, kind = plan.v, plan.accel, 0, _KIND_PLAN
+    else:
+        raise InputError("a relay payload needs a relay or a plan")
     word = _VERSION
     word = (word << 2) | (0b10 if authenticated else 0) | 0b01
     word = (word << SEQ_BITS) | int(packet.seq or 0)
-    word = (word << DEFAULT_VALUE_BITS) | quantise(relay.v, limits.v_max, DEFAULT_VALUE_BITS)
-    word = (word << 2) | _accel_code(relay.accel)
-    word = (word << _AGE_BITS) | max(age, 0)
-    word = (word << _HOP_BITS) | min(relay.hops, RELAY_HOPS_MAX)
-    word <<= 2  # reserved
+    word = (word << DEFAULT_VALUE_BITS) | quantise(v, limits.v_max, DEFAULT_VALUE_BITS)
+    word = (word << 2) | _accel_code(accel)
+    word = (word << _AGE_BITS) | min(max(steps, 0), (1 << _AGE_BITS) - 1)
+    word = (word << _HOP_BITS) | hops
+    word = (word << 2) | kind
     return word.to_bytes(_PAYLOAD_BYTES, "big")
 
 
 def _payload(packet: Packet, limits: VelocityLimits, authenticated: bool = False) -> bytes:
-    if packet.relay is not None:
-        return _relay_payload(packet, packet.relay, limits, authenticated)
+    if not packet.own_velocity:
+        return _relay_payload(packet, limits, authenticated)
     qv = quantise(packet.v, limits.v_max, DEFAULT_VALUE_BITS)
     qw = quantise(packet.omega, limits.omega_max, DEFAULT_VALUE_BITS)
     seq = int(packet.seq or 0)
@@ -217,8 +234,9 @@ def _state(code: int) -> int:
 
 
 def _parse_relay(word: int, limits: VelocityLimits) -> Packet:
-    """A relay payload's fields below the header (``word`` without version and flags)."""
-    if word & 0b11:
+    """A relay or plan payload's fields below the header (``word`` without version and flags)."""
+    kind = word & 0b11
+    if kind not in (_KIND_RELAY, _KIND_PLAN):
         raise DecodeError("reserved bits set")
     word >>= 2
     hops = word & ((1 << _HOP_BITS) - 1)
@@ -229,6 +247,12 @@ def _parse_relay(word: int, limits: VelocityLimits) -> Packet:
     word >>= 2
     qv = word & ((1 << DEFAULT_VALUE_BITS) - 1)
     seq = word >> DEFAULT_VALUE_BITS
+    if kind == _KIND_PLAN:
+        if hops != 0:
+            raise DecodeError("plan with hops")
+        if accel == 0:
+            raise DecodeError("plan without a direction")
+        return Packet.planned(Plan(dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS), accel, age), seq)
     if hops == 0:
         raise DecodeError("relay with no hop")
     relay = Relay(dequantise(qv, limits.v_max, DEFAULT_VALUE_BITS), accel, age, hops)

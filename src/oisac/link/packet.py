@@ -19,6 +19,7 @@ __all__ = [
     "RELAY_HOPS_MAX",
     "Mode",
     "Packet",
+    "Plan",
     "Relay",
     "VelocityLimits",
     "dequantise",
@@ -108,6 +109,40 @@ class Relay:
 
 
 @dataclass(frozen=True)
+class Plan:
+    """A speed change the robot's planner has scheduled, shown before it starts (default mode).
+
+    A leader knows its own next steps: a planned stop, or a new cruise speed, a moment before it
+    acts on them. Its screen shows them, on some of its frames, so that a follower can act at the
+    moment the leader does instead of a link's delay later. What no estimator of the leader's
+    motion can infer, the leader can tell.
+
+    Attributes:
+        v: The speed the robot will change to, m/s.
+        accel: The direction of the change at the robot's acceleration limit, -1 (slowing) or +1.
+        lead: Seconds from the message's publication to the start of the change, at most
+            :data:`RELAY_AGE_MAX`; the wire rounds down, so a follower never learns of a change
+            later than it is due.
+    """
+
+    v: float
+    accel: int
+    lead: float
+
+    def check(self, limits: VelocityLimits) -> None:
+        """Raise InputError unless the plan can be sent within ``limits``."""
+        if not (isinstance(self.v, int | float) and math.isfinite(self.v)) or abs(self.v) > limits.v_max * (
+            1 + 1e-9
+        ):
+            raise InputError(f"plan v={self.v!r} is outside [-{limits.v_max}, {limits.v_max}]")
+        if self.accel not in (-1, 1):
+            raise InputError(f"plan accel must be -1 or 1, got {self.accel!r}")
+        lead = self.lead
+        if not (isinstance(lead, int | float) and math.isfinite(lead) and 0 <= lead <= RELAY_AGE_MAX + 1e-9):
+            raise InputError(f"plan lead must lie in [0, {RELAY_AGE_MAX:.2f}] s, got {lead!r}")
+
+
+@dataclass(frozen=True)
 class Packet:
     """One decoded (or to-be-sent) packet.
 
@@ -121,6 +156,8 @@ class Packet:
         relay: A relay packet (default mode only): what the robot showing it knows of the
             column's leader, and nothing of its own motion; ``v`` and ``omega`` are then NaN and
             ``accel`` is ``(0, 0)``. None for a packet of the robot's own velocity.
+        plan: A plan packet (default mode only): a speed change the robot's planner has
+            scheduled (:class:`Plan`); ``v`` and ``omega`` are then NaN. None otherwise.
     """
 
     v: float
@@ -128,18 +165,34 @@ class Packet:
     seq: int | None = None
     accel: tuple[int, int] = (0, 0)
     relay: Relay | None = None
+    plan: Plan | None = None
 
     @classmethod
     def relayed(cls, relay: Relay, seq: int | None = None) -> Packet:
         """A relay packet carrying ``relay`` (no velocity of the robot's own)."""
         return cls(v=math.nan, omega=math.nan, seq=seq, relay=relay)
 
+    @classmethod
+    def planned(cls, plan: Plan, seq: int | None = None) -> Packet:
+        """A plan packet carrying ``plan`` (no velocity of the robot's own)."""
+        return cls(v=math.nan, omega=math.nan, seq=seq, plan=plan)
+
+    @property
+    def own_velocity(self) -> bool:
+        """The packet carries the sending robot's own velocity (not a relay or a plan)."""
+        return self.relay is None and self.plan is None
+
     def check(self, limits: VelocityLimits, mode: Mode) -> None:
         """Raise InputError unless the packet can be sent in ``mode`` within ``limits``."""
-        if self.relay is not None:
+        if self.relay is not None or self.plan is not None:
             if mode is not Mode.DEFAULT:
-                raise InputError("relay packets need the default mode")
-            self.relay.check(limits)
+                raise InputError("relay and plan packets need the default mode")
+            if self.relay is not None and self.plan is not None:
+                raise InputError("a packet is a relay or a plan, not both")
+            if self.relay is not None:
+                self.relay.check(limits)
+            if self.plan is not None:
+                self.plan.check(limits)
             self._check_seq()
             return
         for name, value, vmax in (
@@ -163,16 +216,18 @@ class Packet:
 
     def as_dict(self) -> dict[str, float | int | None]:
         """JSON-ready form ``{"v", "omega", "seq"}`` (a relay packet: ``v`` and ``omega`` None)."""
-        if self.relay is not None:
+        if not self.own_velocity:
             return {"v": None, "omega": None, "seq": self.seq}
         return {"v": self.v, "omega": self.omega, "seq": self.seq}
 
     def as_json(self) -> dict[str, object]:
-        """Like :meth:`as_dict`, with ``accel`` and, for a relay packet, ``relay``."""
+        """Like :meth:`as_dict`, with ``accel`` and, for a relay or plan packet, ``relay`` or ``plan``."""
         out: dict[str, object] = {**self.as_dict(), "accel": list(self.accel)}
         if self.relay is not None:
             r = self.relay
             out["relay"] = {"v": r.v, "accel": r.accel, "age": r.age, "hops": r.hops}
+        if self.plan is not None:
+            out["plan"] = {"v": self.plan.v, "accel": self.plan.accel, "lead": self.plan.lead}
         return out
 
 

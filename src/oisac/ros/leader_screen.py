@@ -18,7 +18,12 @@ node's ``relay`` topic, std_msgs/Float32MultiArray ``[v, accel, age, hops]``; de
 relays). With a relay topic, every :data:`~oisac.control.column.RELAY_EVERY`-th relay message,
 and at once when the leader's acceleration state changes, the screen shows a relay packet of the
 column leader's speed instead of its own velocity, on two messages in a row (see
-:mod:`oisac.control.column`; default mode only).
+:mod:`oisac.control.column`; default mode only). ``~plan_topic`` (the leader's planner:
+std_msgs/Float32MultiArray ``[v, lead]``, "I will change to speed ``v`` m/s in ``lead`` s from
+this message", an empty array to cancel; default empty: no plans): while a change is due within
+:data:`~oisac.control.preview.PLAN_HORIZON` s, every fourth screen update, and at once when a new
+plan arrives, shows a plan packet (two updates in a row) instead of the leader's velocity, so that
+its followers brake when the leader does (:mod:`oisac.control.preview`; default mode only).
 """
 
 from __future__ import annotations
@@ -35,8 +40,9 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 
 from oisac.control.column import RELAY_EVERY, RelaySchedule
+from oisac.control.preview import PLAN_HORIZON, PlanSchedule
 from oisac.errors import OisacError
-from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Relay, VelocityLimits
+from oisac.link.packet import RELAY_AGE_MAX, SEQ_MODULUS, Mode, Packet, Plan, Relay, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
 from oisac.ros.convert import array_to_image
 from oisac.ros.keys import link_key_and_clock
@@ -86,6 +92,41 @@ class LeaderScreenNode:
             if self.mode is not Mode.DEFAULT:
                 raise rospy.ROSInitException("~relay_topic needs the default mode")
             rospy.Subscriber(relay_topic, Float32MultiArray, self._on_relay, queue_size=1)
+        self._plans = PlanSchedule()
+        self._plan: tuple[float, float, float] | None = None  # (received, v, lead) of the planner's change
+        plan_topic = str(rospy.get_param("~plan_topic", ""))
+        if plan_topic:
+            if self.mode is not Mode.DEFAULT:
+                raise rospy.ROSInitException("~plan_topic needs the default mode")
+            rospy.Subscriber(plan_topic, Float32MultiArray, self._on_plan, queue_size=1)
+
+    def _on_plan(self, msg: Float32MultiArray) -> None:
+        """The planner's next speed change ``[v, lead]`` (an empty array: none)."""
+        if len(msg.data) == 0:
+            with self._lock:
+                self._plan = None
+            return
+        if len(msg.data) != 2 or not all(np.isfinite(msg.data)) or not 0 <= msg.data[1] <= RELAY_AGE_MAX:
+            rospy.logwarn_throttle(
+                5, f"plan message {list(msg.data)[:4]} skipped (expected [v, lead <= 2.54 s])"
+            )
+            return
+        v = float(np.clip(msg.data[0], -self.limits.v_max, self.limits.v_max))
+        with self._lock:
+            self._plan = (rospy.get_time(), v, float(msg.data[1]))
+
+    def _due_plan(self, t: float, v_now: float) -> Plan | None:
+        """The planner's change as due from now, if it comes within the horizon (hold the lock)."""
+        if self._plan is None:
+            return None
+        received, v, lead = self._plan
+        left = lead - (t - received)
+        if left < 0:
+            self._plan = None  # due: the leader's own velocity shows it now
+            return None
+        if left > PLAN_HORIZON or abs(v - v_now) <= 1e-6:
+            return None
+        return Plan(v, 1 if v > v_now else -1, left)
 
     def _accel_state(self, t: float, v: float, omega: float) -> tuple[int, int]:
         """-1/0/+1 per axis: is the leader changing its velocity at a good part of its limit?"""
@@ -139,10 +180,14 @@ class LeaderScreenNode:
         v = float(np.clip(twist.linear.x, -self.limits.v_max, self.limits.v_max))
         omega = float(np.clip(twist.angular.z, -self.limits.omega_max, self.limits.omega_max))
         with self._lock:
-            accel = self._accel_state(rospy.get_time(), v, omega) if self.mode is Mode.DEFAULT else (0, 0)
+            now = rospy.get_time()
+            accel = self._accel_state(now, v, omega) if self.mode is Mode.DEFAULT else (0, 0)
             seq = self._seq % SEQ_MODULUS if self.mode is Mode.DEFAULT else None
             self._seq += 1
-            frame = self.renderer.render(Packet(v, omega, seq, accel), out=self._buf)
+            plan = self._due_plan(now, v) if self.mode is Mode.DEFAULT else None
+            shown = self._plans.show(plan)  # (no plan resets the schedule)
+            packet = Packet.planned(plan, seq) if plan is not None and shown else Packet(v, omega, seq, accel)
+            frame = self.renderer.render(packet, out=self._buf)
             self._show(frame)
         rest = self.frame_time - (time.monotonic() - start)
         if rest > 0:

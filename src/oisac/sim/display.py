@@ -16,7 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from oisac.errors import InputError
-from oisac.link.packet import Relay
+from oisac.link.packet import Plan, Relay
 
 __all__ = ["DisplayPipeline", "DisplaySettings", "Message"]
 
@@ -57,6 +57,7 @@ class Message:
         omega: Leader angular velocity, rad/s.
         accel: Leader acceleration state ``(a_v, a_omega)`` in -1/0/+1.
         relay: A relay of the column's leader instead of the robot's own velocity, or None.
+        plan: A planned speed change instead of the robot's own velocity, or None.
     """
 
     seq: int
@@ -65,6 +66,7 @@ class Message:
     omega: float
     accel: tuple[int, int] = (0, 0)
     relay: Relay | None = None
+    plan: Plan | None = None
 
 
 class DisplayPipeline:
@@ -118,11 +120,17 @@ class DisplayPipeline:
             self._busy = (msg, self._free_at + self.settings.t_tx)
 
     def publish(
-        self, t: float, v: float, omega: float, accel: tuple[int, int] = (0, 0), relay: Relay | None = None
+        self,
+        t: float,
+        v: float,
+        omega: float,
+        accel: tuple[int, int] = (0, 0),
+        relay: Relay | None = None,
+        plan: Plan | None = None,
     ) -> Message:
-        """Publish the robot's velocity and acceleration state (or a relay) at ``t``; returns the message."""
+        """Publish the robot's velocity and acceleration state (or a relay or plan) at ``t``: the message."""
         self.advance(t)
-        msg = Message(self._count, t, float(v), float(omega), accel, relay)
+        msg = Message(self._count, t, float(v), float(omega), accel, relay, plan)
         self._count += 1
         self._socket.append(msg)
         self.advance(t)

@@ -20,7 +20,7 @@ from oisac.control.law import VelocityLimits
 from oisac.core.kinematics import relative_pose
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
-from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Relay
+from oisac.link.packet import SEQ_MODULUS, Mode, Packet, Plan, Relay
 from oisac.link.receiver import Receiver, RxResult
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
@@ -131,7 +131,7 @@ class Eye:
         self.receiver = Receiver(self.renderer.layout, mode=mode, key=key)
         self.shake = Shake(scenario.camera.shake, rng)
         self.fault_rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 11]))
-        self.screens: dict[tuple[int, float, float, Relay | None], np.ndarray] = {}
+        self.screens: dict[tuple[int, float, float, Relay | None, Plan | None], np.ndarray] = {}
         self.blank = self.renderer.static_frame.copy()
         # what the leader's screen showed at each camera frame, newest last (for a relay)
         depth = 2 + (adversary.delay_frames if adversary is not None else 0)
@@ -164,11 +164,13 @@ class Eye:
     def _screen(self, msg: Message | None, limits: VelocityLimits) -> tuple[np.ndarray, int]:
         if msg is None:
             return self.blank, -1
-        key = (msg.seq, msg.v, msg.omega, msg.relay)
+        key = (msg.seq, msg.v, msg.omega, msg.relay, msg.plan)
         if key not in self.screens:
             default = self.mode is Mode.DEFAULT
             if msg.relay is not None and default:
                 packet = Packet.relayed(msg.relay, msg.seq % SEQ_MODULUS)
+            elif msg.plan is not None and default:
+                packet = Packet.planned(msg.plan, msg.seq % SEQ_MODULUS)
             else:
                 packet = Packet(
                     v=float(np.clip(msg.v, -limits.v_max, limits.v_max)),

@@ -6,6 +6,7 @@ A scenario file (see ``scenarios/`` in the repository, or :func:`builtin_scenari
     duration = 60.0                 # s
     s0 = [1.25, -0.3, 0.0]          # initial leader pose in F: x (m), y (m), gamma (rad)
     start = "rest"                  # optional: "rest", or "formation" (both robots already moving)
+    plan_horizon = 1.0              # optional: s ahead the leader's screen shows its speed changes
 
     [[segment]]                     # leader commands, in order; the last one lasts to the end
     duration = 60.0                 # s
@@ -32,6 +33,7 @@ from typing import Any
 
 from oisac.errors import ConfigError
 from oisac.files import MAX_CONFIG_BYTES, one_line, read_bounded
+from oisac.link.packet import RELAY_AGE_MAX as PLAN_HORIZON_MAX
 
 __all__ = [
     "CameraSettings",
@@ -166,6 +168,9 @@ class Scenario:
             driving, the leader at the first segment's velocity and the follower at the
             velocity that holds the relative pose ``s0`` (the paper's braking trials start
             "until the formation stabilizes"; put ``s0`` at the first set-point).
+        plan_horizon: Seconds ahead the leader's screen shows the speed changes its profile
+            has planned (:mod:`oisac.control.preview`; a planned stop, a new cruise speed),
+            or 0: the leader shows none, and its every change comes unannounced.
     """
 
     name: str
@@ -181,12 +186,26 @@ class Scenario:
     description: str = ""
     faults: tuple[Fault, ...] = ()
     start: str = "rest"
+    plan_horizon: float = 0.0
 
     def __post_init__(self) -> None:
         if self.start not in STARTS:
             raise ConfigError(
                 f"scenario {self.name}: start must be one of {', '.join(STARTS)}, got {self.start!r}"
             )
+        h = self.plan_horizon
+        if not (isinstance(h, int | float) and math.isfinite(h) and 0 <= h <= PLAN_HORIZON_MAX):
+            raise ConfigError(
+                f"scenario {self.name}: plan_horizon must lie in [0, {PLAN_HORIZON_MAX:.2f}] s, got {h!r}"
+            )
+
+    def speed_changes(self) -> list[tuple[float, float]]:
+        """The leader's planned speed changes ``(start time s, speed m/s)``: every segment's start."""
+        out, start = [], 0.0
+        for seg in self.segments:
+            out.append((start, seg.v))
+            start += seg.duration
+        return out
 
     def segment_at(self, t: float) -> tuple[int, Segment]:
         """Index and segment in force at time ``t`` (seconds)."""
@@ -302,7 +321,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     top.check_keys(
         {
             *("name", "description", "duration", "s0", "seed", "segment", "display"),
-            *("follower", "camera", "fault", "start"),
+            *("follower", "camera", "fault", "start", "plan_horizon"),
         }
     )
     name = data.get("name")
@@ -378,6 +397,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         ),
         faults=tuple(faults),
         start=top.choice("start", "rest", STARTS),
+        plan_horizon=top.number("plan_horizon", 0.0, 0.0, PLAN_HORIZON_MAX),
     )
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from oisac.control.column import RelaySchedule
 from oisac.control.follower import Follower, FollowerConfig
 from oisac.control.law import VelocityLimits, control_law
+from oisac.control.preview import PlanSchedule, next_plan
 from oisac.core.kinematics import world_leader
 from oisac.link.auth import LinkKey
 from oisac.link.layout import ScreenLayout
@@ -198,6 +199,9 @@ class World:
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
+        # the leader's planner shows its planned speed changes ahead (None: it shows none)
+        self._plans = PlanSchedule() if scenario.plan_horizon > 0 else None
+        self._changes = scenario.speed_changes()
         if scenario.start == "formation":
             self._start_in_formation()
 
@@ -276,7 +280,13 @@ class World:
         """The leader publishes its command; each follower its own, to the robot behind."""
         target = np.zeros(2) if stopped else np.array(self._profile(t)[:2])
         state = _state(target - self.u_lcmd)
-        self.hops[0].ahead.publish(t + self.pipe_t0, float(self.u_lcmd[0]), float(self.u_lcmd[1]), state)
+        plan = None
+        if self._plans is not None and not stopped:
+            plan = next_plan(t, float(target[0]), self._changes, self.scenario.plan_horizon)
+            plan = plan if self._plans.show(plan) else None
+        self.hops[0].ahead.publish(
+            t + self.pipe_t0, float(self.u_lcmd[0]), float(self.u_lcmd[1]), state, plan=plan
+        )
         for hop, behind in zip(self.hops[:-1], self.hops[1:], strict=True):
             u = hop.brain.command
             state = _state(hop.brain.target - u)

@@ -1,0 +1,140 @@
+"""The leader's planned speed changes, shown ahead of time, and how a follower uses them.
+
+A follower learns of the leader's braking from its screen a link's delay late (display, camera,
+control step and base: about 0.36 s on the Turtlebot2 model), and no estimator of the leader's
+motion can learn of it sooner. The leader's planner knows its next steps before it acts on them:
+a planned stop, a new cruise speed. Its screen shows them as :class:`~oisac.link.packet.Plan`
+packets (the speed it changes to, the direction, and the lead until the change) on some of its
+frames from :data:`PLAN_HORIZON` seconds before the change, and the follower starts its own
+change at the moment the leader does.
+
+A follower uses a plan one way only, as it uses a relay (:mod:`oisac.control.column`): a
+planned slow-down caps the velocity feed-forward it takes from the leader, from the planned
+moment on, at the leader's acceleration limit. A plan can slow a follower, never speed it up, so
+a lying plan cannot push a follower into the leader; a planned speed-up is ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from oisac.errors import InputError
+from oisac.link.packet import RELAY_AGE_MAX, Plan
+
+__all__ = ["PLAN_EVERY", "PLAN_HORIZON", "PlanLink", "PlanSchedule", "next_plan"]
+
+#: Seconds ahead the leader shows a planned change. A local planner's horizon is longer: ROS
+#: base_local_planner / dwa_local_planner simulate 1.7 s ahead by default (``sim_time``), and the
+#: link needs only its own delay (about 0.36 s); 1.0 s shows each plan on about five frames.
+PLAN_HORIZON = 1.0
+PLAN_EVERY = 4  # every this many screen updates shows the plan (5 a second at 20 Hz), as relays
+PLAN_REPEATS = 2  # screen updates in a row that carry one plan (a queue of one keeps the newest)
+
+
+def next_plan(
+    now: float, v_now: float, changes: list[tuple[float, float]], horizon: float = PLAN_HORIZON
+) -> Plan | None:
+    """The first planned speed change within ``horizon`` s of ``now``, as the screen shows it.
+
+    Args:
+        now: Publication time, s.
+        v_now: The speed the robot is commanded to hold until the change, m/s.
+        changes: The planner's schedule ``(start time s, speed m/s)``, in time order.
+        horizon: How far ahead the screen shows a change, s (at most the wire's 2.54 s).
+
+    Returns:
+        The change, its lead counted from ``now``; None if none differs from ``v_now`` in time.
+    """
+    if not (math.isfinite(horizon) and 0 < horizon <= RELAY_AGE_MAX):
+        raise InputError(f"plan horizon must lie in (0, {RELAY_AGE_MAX:.2f}] s, got {horizon!r}")
+    for start, v in changes:
+        if start < now - 1e-9:
+            continue
+        if start - now > horizon + 1e-9:
+            return None
+        if abs(v - v_now) > 1e-6:
+            return Plan(v, 1 if v > v_now else -1, max(start - now, 0.0))
+    return None
+
+
+class PlanSchedule:
+    """When the leader's screen shows its plan instead of its own velocity.
+
+    A plan every ``every`` screen updates, and at once when a new plan appears; each on
+    :data:`PLAN_REPEATS` updates in a row (the screen's queue keeps only the newest message).
+    The simulator's world and the ROS screen node both schedule with it.
+
+    Args:
+        every: Screen updates per plan, at least 2.
+    """
+
+    def __init__(self, every: int = PLAN_EVERY) -> None:
+        if not isinstance(every, int) or isinstance(every, bool) or every < 2:
+            raise InputError(f"PlanSchedule.every must be an integer of at least 2, got {every!r}")
+        self.every = every
+        self._updates = 0
+        self._left = 0
+        self._last: tuple[float, int] | None = None  # the plan last shown (speed, direction)
+
+    def show(self, plan: Plan | None) -> bool:
+        """One screen update, with the plan in force now (or None): whether it shows ``plan``."""
+        self._updates += 1
+        if plan is None:
+            self._last, self._left = None, 0
+            return False
+        if self._updates % self.every == 0 or (plan.v, plan.accel) != self._last:
+            self._last, self._left = (plan.v, plan.accel), PLAN_REPEATS
+        if self._left <= 0:
+            return False
+        self._left -= 1
+        return True
+
+
+@dataclass(frozen=True)
+class _Heard:
+    start: float  # when the change starts, on the follower's clock, s
+    plan: Plan
+    v_from: float  # the leader's speed before the change, m/s
+
+
+class PlanLink:
+    """The leader's planned slow-down as one follower knows it.
+
+    Args:
+        link_latency: Nominal seconds from the leader publishing a message to the camera's
+            exposure of it (the display pipeline's delay). A screen slower than that makes the
+            follower start early, on the safe side.
+        leader_accel: The leader's linear acceleration limit, m/s^2.
+    """
+
+    def __init__(self, link_latency: float, leader_accel: float) -> None:
+        self.link_latency = link_latency
+        self.leader_accel = leader_accel
+        self._heard: _Heard | None = None
+
+    def reset(self) -> None:
+        """Forget the plan (a clock fault, or a distrusted source)."""
+        self._heard = None
+
+    def heard(self, stamp: float, plan: Plan, v_now: float) -> None:
+        """Take in a plan from a frame exposed at ``stamp`` (s); ``v_now``: the leader's speed as received."""
+        if plan.accel >= 0 or not (math.isfinite(v_now) and v_now > plan.v):
+            self._heard = None  # a speed-up, or nothing to slow down from: nothing to act on
+            return
+        self._heard = _Heard(stamp - self.link_latency + plan.lead, plan, v_now)
+
+    def speed_cap(self, t: float) -> float | None:
+        """The planned leader speed at time ``t`` (s), once its slow-down has started; else None.
+
+        The cap follows the leader's limit from its planned speed down to the plan's speed and
+        ends a second after the leader has arrived (its own packets show the new speed by then).
+        """
+        heard = self._heard
+        if heard is None or t < heard.start:
+            return None
+        ramp = (heard.v_from - heard.plan.v) / self.leader_accel
+        if t > heard.start + ramp + 1.0:
+            self._heard = None
+            return None
+        return max(heard.plan.v, heard.v_from - self.leader_accel * (t - heard.start))
