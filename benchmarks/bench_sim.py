@@ -1,4 +1,4 @@
-"""Closed-loop simulation speed: simulated seconds per wall-clock second, one process.
+"""Closed-loop simulation speed: simulated seconds per wall-clock and per CPU second, one process.
 
 Run:  python benchmarks/bench_sim.py [--seconds 30]
 """
@@ -22,18 +22,21 @@ def main() -> int:
     args = ap.parse_args()
     cv2.setNumThreads(1)  # one core
     print(f"Machine: {machine()}; OpenCV threads forced to 1")
-    print("| scenario | follower | frames decoded | wall time (s) | faster than real time |")
-    print("|---|---|---|---|---|")
+    cols = ("scenario", "follower", "frames decoded", "wall (s)", "CPU (s)", "x real time (wall)", "(CPU)")
+    print("| " + " | ".join(cols) + " |")
+    print("|---|---|---|---|---|---|---|")
     for name in ("circle", "u_shape"):
         sc = builtin_scenarios()[name].with_(duration=args.seconds)
         for follower in ("oisac", "ekf"):
             for all_frames in (False, True):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 log = simulate(sc, follower, all_frames=all_frames)
-                wall = time.perf_counter() - t0
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 what = "all 30 fps" if all_frames else "used (10 fps)"
-                speed = sc.duration / wall
-                print(f"| {name} | {follower} | {what}: {len(log.frames)} | {wall:.1f} | {speed:.1f}x |")
+                print(
+                    f"| {name} | {follower} | {what}: {len(log.frames)} | {wall:.1f} | {cpu:.1f} "
+                    f"| {sc.duration / wall:.1f}x | {sc.duration / cpu:.1f}x |"
+                )
     return 0
 
 

@@ -88,6 +88,12 @@ def wrap_angle(a: float | FloatArray) -> float | FloatArray:
     Returns:
         A float for a scalar input, otherwise a new float64 array of the same shape.
     """
+    if isinstance(a, float | int) and not isinstance(a, bool):  # a scalar: the same arithmetic, no arrays
+        x = float(a)
+        if -math.pi < x <= math.pi:
+            return x
+        w = math.pi - (math.pi - x) % (2.0 * math.pi)  # Python's % is numpy's mod for floats
+        return w + 2.0 * math.pi if w <= -math.pi else w
     arr = np.asarray(a, dtype=np.float64)
     wrapped = np.pi - np.mod(np.pi - arr, 2.0 * np.pi)
     wrapped = np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)

@@ -114,6 +114,7 @@ class CameraModel:
         self._noise_bank = np.rint(np.clip(bank, -8.0, 8.0) * 256.0).astype(np.int16)
         self._sigma = np.empty((h, w, 3), dtype=np.int16)
         self._noise = np.empty((h, w, 3), dtype=np.int16)
+        self._sum = np.empty((h, w, 3), dtype=np.int16)  # image plus noise, before saturation
         self._noisy = np.empty((h, w, 3), dtype=np.uint8)
         self._screen_cache: dict[tuple[object, ...], tuple[np.ndarray, float, float]] = {}
         self._blur_a = np.empty((h, w, 3), dtype=np.uint8)
@@ -462,9 +463,13 @@ class CameraModel:
         cv2.LUT(img, lut.astype(np.int16), dst=self._sigma)
         bank = self._noise_bank[oy : oy + h, ox : ox + w]
         cv2.multiply(bank, self._sigma, dst=self._noise, scale=1.0 / 4096.0)
+        # img + noise saturated to [0, 255]: the values of cv2.add(..., dtype=CV_8U), whose mixed
+        # uint8 + int16 path costs two to three times more than this
+        np.add(img, self._noise, out=self._sum)
+        np.clip(self._sum, 0, 255, out=self._sum)
         if out is None:
-            return np.asarray(cv2.add(img, self._noise, dtype=cv2.CV_8U), dtype=np.uint8)
-        cv2.add(img, self._noise, dst=out, dtype=cv2.CV_8U)
+            return self._sum.astype(np.uint8)
+        np.copyto(out, self._sum, casting="unsafe")
         return out
 
 
