@@ -115,23 +115,29 @@ def test_scenario_files_take_a_plan_horizon() -> None:
 
 
 def _braking_log(follower: str, plan_horizon: float, seed: int) -> tuple[float, float]:
-    """(braking distance m, s from braking until the leader speed the follower uses is 0.02 m/s lower)."""
+    """(braking distance m, s from the leader's slowing to the follower's, both true speeds 0.02 m/s down)."""
     sc = fm.braking_scenario(0.3, plan_horizon=plan_horizon).with_(duration=8.0)
     log = fm.run_job((sc, follower, None, seed))
     t_brake = log.scenario.segments[0].duration
-    t, v_hat = log.column("t"), log.column("v_hat")
-    after = (t >= t_brake - 1.0) & (v_hat < 0.3 - 0.02)
-    return fm.braking_distance(log), float(t[after][0] - t_brake)
+    t = log.column("t")
+    before = (t > t_brake - 2.0) & (t < t_brake - 1.0)
+    drops = []
+    for name in ("v_l", "v_f"):
+        v = log.column(name)
+        slow = (t > t_brake - 1.0) & (v < float(np.mean(v[before])) - 0.02)
+        drops.append(float(t[slow][0]))
+    return fm.braking_distance(log), drops[1] - drops[0]
 
 
 @pytest.mark.parametrize("seed", [1003, 1007])
 def test_a_planned_stop_lets_the_follower_brake_when_the_leader_does(seed: int) -> None:
-    planned, t_planned = _braking_log("oisac", PLAN_HORIZON, seed)
-    unplanned, t_unplanned = _braking_log("oisac", 0.0, seed)
-    # unannounced, the follower learns of the stop a display, camera and control step late
-    assert t_unplanned > 0.15
-    # planned, it starts within a control step (and the base's delay it plans for) of the leader
-    assert -0.15 <= t_planned <= 0.1
+    planned, lag_planned = _braking_log("oisac", PLAN_HORIZON, seed)
+    unplanned, lag_unplanned = _braking_log("oisac", 0.0, seed)
+    # (the log's rows are 0.1 s apart) unannounced, the follower slows after the leader, however
+    # hard it brakes then; planned, it slows before the leader does: its command leads by its
+    # base's delay, and the plan's due time errs early
+    assert lag_unplanned >= 0.05
+    assert -0.45 <= lag_planned <= -0.05
     assert planned < 0.6 * unplanned + 0.002
 
 
@@ -139,3 +145,19 @@ def test_the_paper_follower_never_sees_a_plan() -> None:
     a = _braking_log("paper", PLAN_HORIZON, 1001)
     b = _braking_log("paper", 0.0, 1001)
     assert a == b  # the paper's link shows its velocity on every frame: the same run to the bit
+
+
+def test_a_column_passes_a_planned_stop_down_to_its_last_robot() -> None:
+    from oisac.experiments import column as col
+
+    def braking(horizon: float) -> list[float]:
+        sc = fm.braking_scenario(0.3, plan_horizon=horizon).with_(duration=8.0)
+        case = col.ColumnCase("planned stop", sc, 4, braking=True)
+        return [
+            f["braking_m"] for f in col.column_summary(case, col.run_case(case, 2, "leader"))["followers"]
+        ]
+
+    planned, unannounced = braking(PLAN_HORIZON), braking(0.0)
+    # every robot starts braking with the leader, not a link's delay per robot later
+    assert max(planned) <= 0.03
+    assert planned[-1] < 0.5 * unannounced[-1] and unannounced[-1] > 0.05

@@ -278,10 +278,11 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
 
 
 def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
-    """A planned stop 2 s ahead: shown as plan packets from 1 s before it is due, counting down."""
+    """A planned stop 2.5 s ahead: shown as plan packets from the horizon before it is due, counting down."""
     from sensor_msgs.msg import Image
     from std_msgs.msg import Float32MultiArray
 
+    from oisac.control.preview import PLAN_HORIZON
     from oisac.link.receiver import Receiver
 
     _, start = ros_env
@@ -304,7 +305,7 @@ def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
     t_plan = None
     for k in range(70):  # 3.5 s at 20 Hz
         if k == 10:
-            plan.publish(Float32MultiArray(data=[0.0, 2.0]))
+            plan.publish(Float32MultiArray(data=[0.0, 2.5]))
             t_plan = rospy.get_time()
         vel.publish(msg)
         rate.sleep()
@@ -315,12 +316,12 @@ def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
     plans = [(t, p.plan) for t, p in got if p is not None and p.plan is not None]
     own = [p for _, p in got if p is not None and p.own_velocity]
     assert len(own) > 40 and all(abs(p.v - 0.3) < 1e-3 for p in own)
-    assert len(plans) >= 6  # about 1 s of every fourth update twice, and the first at once
+    assert len(plans) >= 8  # the horizon's updates: every fourth twice, and the first at once
     for t, p in plans:
         assert p.accel == -1 and abs(p.v) < 1e-3
-        due = 2.0 - (t - t_plan)  # when shown, the stop was due in about this many seconds
-        assert 0.0 <= p.lead <= 1.0 + 0.02 and abs(p.lead - due) < 0.25
-    assert all(t - t_plan >= 0.9 for t, _ in plans)  # nothing before the horizon
+        due = 2.5 - (t - t_plan)  # when shown, the stop was due in about this many seconds
+        assert 0.0 <= p.lead <= PLAN_HORIZON + 0.02 and abs(p.lead - due) < 0.25
+    assert all(t - t_plan >= 2.5 - PLAN_HORIZON - 0.1 for t, _ in plans)  # nothing before the horizon
     leads = [p.lead for _, p in plans]
     assert leads == sorted(leads, reverse=True)  # counting down to the stop
 

@@ -130,7 +130,7 @@ def test_the_braking_sweep_on_a_cluster_equals_the_local_run_exactly(cluster, mo
     with Sweep.from_args(1) as engine:
         remote = fm.braking_sweep(ekf, levels=(0.3,), trials=1, workers=engine)
     assert remote == local
-    assert [r["follower"] for r in remote] == ["oisac", "paper", "ekf"]
+    assert [r["follower"] for r in remote] == ["oisac", "oisac_unplanned", "oisac_command", "paper", "ekf"]
 
 
 def test_a_local_cluster_gives_the_same_points(local_bench):

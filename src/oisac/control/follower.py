@@ -48,7 +48,7 @@ from oisac.core.kinematics import wrap_angle
 from oisac.estimation.leader import LeaderEkf
 from oisac.estimation.track import OwnPath, compose
 from oisac.link.layout import ScreenLayout
-from oisac.link.packet import Relay
+from oisac.link.packet import Plan, Relay
 from oisac.link.receiver import RxResult
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount
@@ -115,7 +115,9 @@ class Follower:
             else None
         )
         self._column = ColumnLink(config.column, config.link_latency, lim.dv_max)
-        self._plan = PlanLink(config.link_latency, lim.dv_max)
+        # a plan is due a link delay after its frame was shown; taking the delay at its longest
+        # (a whole publication period, not half, after the render) errs early, never late
+        self._plan = PlanLink(config.link_latency + 0.5 / max(config.leader_rate, 1e-3), lim.dv_max)
         self._clock = StepClock(config.freshness)
         self._packets = PacketFreshness(replace(config.freshness, counter_rate=config.leader_rate))
         self._coast: tuple[float, np.ndarray] | None = None  # (since, command) of a moving start
@@ -156,6 +158,8 @@ class Follower:
         self._newest = (t, selected, arrival)
         if self.config.column.relays and selected is not None and selected.packet is not None:
             self._column.heard(t, selected.packet)  # what it relays comes from every frame, at once
+            if self.config.plans and selected.packet.plan is not None:
+                self._plan.heard(t, selected.packet.plan, float(self.u_hat[0]))
         if self._ekf is not None and selected is not None:
             self._ekf.add(t, selected.pose)  # the EKF updates on every frame
 
@@ -211,6 +215,15 @@ class Follower:
         None also in the predecessor-only design (:attr:`FollowerConfig.column`).
         """
         return self._column.known(t) if self.config.column.relays else None
+
+    def relay_plan(self, t: float) -> Plan | None:
+        """The planned slow-down of the robot ahead that this follower's screen passes on at ``t`` (s).
+
+        None when none is still to come, without plans, and in the predecessor-only design.
+        """
+        if not (self.config.plans and self.config.column.relays):
+            return None
+        return self._plan.ahead(t)
 
     def _clock_fault(self) -> np.ndarray:
         """The control clock is not usable: drop everything timed by it and brake."""

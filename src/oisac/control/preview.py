@@ -12,6 +12,10 @@ A follower uses a plan one way only, as it uses a relay (:mod:`oisac.control.col
 planned slow-down caps the velocity feed-forward it takes from the leader, from the planned
 moment on, at the leader's acceleration limit. A plan can slow a follower, never speed it up, so
 a lying plan cannot push a follower into the leader; a planned speed-up is ignored.
+
+In a column (the relaying design) a follower's screen passes a planned slow-down on to the robot
+behind, with the lead left on its own clock: the whole column starts braking with the leader
+instead of one link's delay per robot later.
 """
 
 from __future__ import annotations
@@ -24,10 +28,10 @@ from oisac.link.packet import RELAY_AGE_MAX, Plan
 
 __all__ = ["PLAN_EVERY", "PLAN_HORIZON", "PlanLink", "PlanSchedule", "next_plan"]
 
-#: Seconds ahead the leader shows a planned change. A local planner's horizon is longer: ROS
-#: base_local_planner / dwa_local_planner simulate 1.7 s ahead by default (``sim_time``), and the
-#: link needs only its own delay (about 0.36 s); 1.0 s shows each plan on about five frames.
-PLAN_HORIZON = 1.0
+#: Seconds ahead the leader shows a planned change: the horizon of a local planner, whose
+#: trajectory for that long is known (the Nav2 DWB controller's ``sim_time`` default, 1.7 s). A pair
+#: needs only its link's delay (about 0.36 s); a column passes the plan on at about 0.3 s a robot.
+PLAN_HORIZON = 1.7
 PLAN_EVERY = 4  # every this many screen updates shows the plan (5 a second at 20 Hz), as relays
 PLAN_REPEATS = 2  # screen updates in a row that carry one plan (a queue of one keeps the newest)
 
@@ -123,6 +127,17 @@ class PlanLink:
             self._heard = None  # a speed-up, or nothing to slow down from: nothing to act on
             return
         self._heard = _Heard(stamp - self.link_latency + plan.lead, plan, v_now)
+
+    def ahead(self, t: float) -> Plan | None:
+        """The planned slow-down still to come at time ``t`` (s), as this follower would pass it on.
+
+        Its lead counts from ``t`` to the moment the change is due on this follower's clock (the
+        robot behind counts its own delay on top); None once it is due, or with no plan.
+        """
+        heard = self._heard
+        if heard is None or t >= heard.start:
+            return None
+        return Plan(heard.plan.v, heard.plan.accel, min(heard.start - t, RELAY_AGE_MAX))
 
     def speed_cap(self, t: float) -> float | None:
         """The planned leader speed at time ``t`` (s), once its slow-down has started; else None.

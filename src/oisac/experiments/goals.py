@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from oisac.control.preview import PLAN_HORIZON
+
 __all__ = ["BRAKING_FOLLOWERS", "braking_levels", "cell", "fmt", "goals", "headline", "num"]
 
 BRAKING_FOLLOWERS = ("oisac", "oisac_unplanned", "oisac_command", "paper", "ekf", "ekf_best")
@@ -124,7 +126,7 @@ def goals(m: dict[str, Any]) -> list[dict[str, Any]]:
     return [
         {"goal": "circle (holdable set-point), oisac, after convergence: |eps_x|, |eps_y| <= 0.01 m and |eps_gamma| <= 0.02 rad",
          "measured": f"{pos:.4f} m, {head:.4f} rad", "met": pos <= 0.01 and head <= 0.02},
-        {"goal": "braking: oisac's mean <= 0.04 m at every level 0.1-0.6 m/s (paper: 0.08 m); the stop planned and shown 1 s ahead",
+        {"goal": f"braking: oisac's mean <= 0.04 m at every level 0.1-0.6 m/s (paper: 0.08 m); the stop planned and shown {PLAN_HORIZON:g} s ahead",
          "measured": num(worst, ".4f", " m (worst level)"), "met": worst is not None and worst <= 0.04},
         {"goal": "braking: oisac >= 3x shorter than the tuned EKF at every level",
          "measured": num(ratio, ".2f", "x (smallest ratio)"), "met": ratio is not None and ratio >= 3.0},

@@ -115,6 +115,7 @@ class Hop:
     u_base: np.ndarray = field(default_factory=lambda: np.zeros(2))
     u_cmd: np.ndarray = field(default_factory=lambda: np.zeros(2))
     relays: RelaySchedule | None = None  # when its own screen relays (None: predecessor-only)
+    plans: PlanSchedule | None = None  # when its own screen passes a plan on (None: predecessor-only)
 
     @property
     def pose(self) -> np.ndarray:
@@ -189,6 +190,7 @@ class World:
             )
             if config.column.relays:
                 hop.relays = RelaySchedule(config.column.relay_every)
+                hop.plans = PlanSchedule()
             self.hops.append(hop)
             pose = pose_behind(pose, np.array(scenario.s0, dtype=np.float64))
         first = trials[0]
@@ -292,7 +294,10 @@ class World:
             state = _state(hop.brain.target - u)
             relay = hop.brain.relay(t)  # None in the predecessor-only design
             shown = relay if hop.relays is not None and hop.relays.show(relay) else None
-            behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state, shown)
+            plan = hop.brain.relay_plan(t)  # a planned stop ahead goes first
+            plan = plan if hop.plans is not None and hop.plans.show(plan) else None
+            shown = None if plan is not None else shown
+            behind.ahead.publish(t + self.pipe_t0, float(u[0]), float(u[1]), state, shown, plan)
 
     def _frame(
         self,

@@ -8,6 +8,7 @@
   <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
   <arg name="layout" default=""/>              <!-- screen layout file (oisac layout); empty: built-in -->
   <arg name="relay_topic" default=""/>         <!-- a follower's screen in a column: follower/relay -->
+  <arg name="plan_topic" default=""/>          <!-- the planner's next speed change, [v, lead s]; empty: none -->
   <node pkg="oisac" type="leader_screen" name="leader_screen" output="screen">
     <param name="velocity_topic" value="$(arg velocity_topic)"/>
     <param name="velocity_type" value="$(arg velocity_type)"/>
@@ -18,5 +19,6 @@
     <param name="key_clock" value="$(arg key_clock)"/>
     <param name="layout" value="$(arg layout)"/>
     <param name="relay_topic" value="$(arg relay_topic)"/>
+    <param name="plan_topic" value="$(arg plan_topic)"/>
   </node>
 </launch>
