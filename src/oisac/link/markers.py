@@ -17,6 +17,7 @@ import numpy as np
 
 from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quads
 from oisac.link.edges import pair_kinds
+from oisac.link.holes import hole_nests
 from oisac.link.layout import ScreenLayout
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
@@ -34,6 +35,8 @@ def find_candidates(
     params: DetectorParams = DEFAULT_PARAMS,
     rotation: int = 0,
     counters: dict[str, int] | None = None,
+    low_contrast: bool = False,
+    modules: int | None = None,
 ) -> list[MarkerCandidate]:
     """Nested-square candidates in a grey image.
 
@@ -51,37 +54,77 @@ def find_candidates(
         rotation: Where the candidates kept over the cap gather (e.g. a frame count; see
             :func:`focus_point`).
         counters: Work counts to add to (``contours``, ``nests``, ``candidates``).
+        low_contrast: Binarise against the window's mean plus a margin that follows its
+            contrast (:func:`_binarise_low_contrast`) instead of a fixed offset.
+        modules: With ``low_contrast``, the layout's marker side in modules: markers whose
+            outer ring merged with a neighbour are found from their black ring too
+            (:func:`~oisac.link.holes.hole_nests`).
 
     Returns:
         Candidates in full-image pixel coordinates, largest first, at most
         ``params.max_candidates``.
     """
     p = params
-    binary = _binarise(gray, block, p)
+    binary = _binarise_low_contrast(gray, block, p) if low_contrast else _binarise(gray, block, p)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
     focus = focus_point(gray.shape, offset, rotation)
-    picked, core, areas, depth = _nests(contours, hierarchy[0][:, 3], p, focus, offset)
+    parent = hierarchy[0][:, 3]
+    picked, core, areas, depth = _nests(contours, parent, p, focus, offset)
     work: dict[str, int] = counters if counters is not None else {}
     work["contours"] = work.get("contours", 0) + len(contours)
     work["nests"] = work.get("nests", 0) + int(picked.size)
     off = np.asarray(offset, dtype=np.float64)
-    found: list[tuple[int, MarkerCandidate]] = []
-    if picked.size:
-        centres, solid = _centroids([contours[k] for k in core[picked].tolist()])
-        centres += off
-        sizes = np.sqrt(areas[picked]).tolist()
-        for n, i in enumerate(picked.tolist()):
-            hull = cv2.convexHull(contours[i])
-            if not solid[n] or areas[i] < p.min_convexity * cv2.contourArea(hull):
-                continue
-            quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
-            corners = quad.reshape(4, 2).astype(np.float64) + off if len(quad) == 4 else None
-            found.append((int(depth[i]), MarkerCandidate(centre=centres[n], size=sizes[n], quad=corners)))
+    found = _examine(contours, picked, core[picked], areas[picked], depth[picked], 1.0, off, p)
+    if low_contrast and modules is not None:
+        taken = np.zeros(len(contours), dtype=bool)
+        taken[picked] = True
+        scale = modules / (modules - 2)
+        rings, cores, ring_areas = hole_nests(contours, parent, taken, scale, p)
+        work["nests"] += int(rings.size)
+        found += _examine(contours, rings, cores, ring_areas, np.zeros(rings.size, np.intp), scale, off, p)
     kept = _cap(found, p.max_candidates, focus)
     work["candidates"] = work.get("candidates", 0) + len(kept)
     return kept
+
+
+def _examine(
+    contours: Sequence[np.ndarray],
+    picked: np.ndarray,
+    cores: np.ndarray,
+    areas: np.ndarray,
+    depth: np.ndarray,
+    scale: float,
+    off: np.ndarray,
+    p: DetectorParams,
+) -> list[tuple[int, MarkerCandidate]]:
+    """Candidates from the contours ``picked`` (convex enough), each with its nest depth.
+
+    ``cores``, ``areas`` and ``depth`` are the picked contours' core contours, areas and
+    depths; a picked contour is the marker's outer square scaled down by ``scale`` (1 for
+    the outer contour itself, more for a black ring's border).
+    """
+    found: list[tuple[int, MarkerCandidate]] = []
+    if picked.size == 0:
+        return found
+    centres, solid = _centroids([contours[k] for k in cores.tolist()])
+    centres += off
+    sizes = (scale * np.sqrt(areas)).tolist()
+    for n, i in enumerate(picked.tolist()):
+        hull = cv2.convexHull(contours[i])
+        if not solid[n] or areas[n] < p.min_convexity * cv2.contourArea(hull):
+            continue
+        quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
+        corners = None
+        if len(quad) == 4:
+            corners = quad.reshape(4, 2).astype(np.float64)
+            if scale != 1.0:
+                mid = corners.mean(axis=0)
+                corners = mid + scale * (corners - mid)
+            corners += off
+        found.append((int(depth[n]), MarkerCandidate(centre=centres[n], size=sizes[n], quad=corners)))
+    return found
 
 
 def _binarise(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
@@ -99,6 +142,30 @@ def _binarise(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
         _clear_speckle(binary)
     else:
         _clear_speckle(binary, p.speckle_window, p.speckle_density)
+    return np.asarray(binary)
+
+
+def _binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
+    """A binary image for screens of low contrast: dim, backlit, or seen at a steep angle.
+
+    A pixel is white if it is above the mean of its window by ``p.low_contrast_floor`` grey
+    levels or ``p.low_contrast_std`` standard deviations of the window, whichever is more: a
+    screen whose white is only a few grey levels above its black (a dim panel in front of a
+    window, a TN panel off-axis, a blurred ring) keeps its rings, where the fixed offset of
+    :func:`_binarise` blanks them, while a window of high contrast (a bright background beside
+    a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
+    cleared as there.
+    """
+    g = gray.astype(np.float32)
+    size = (block, block)
+    mean = cv2.boxFilter(g, -1, size, borderType=cv2.BORDER_REPLICATE)
+    square = cv2.boxFilter(cv2.multiply(g, g), -1, size, borderType=cv2.BORDER_REPLICATE)
+    std = cv2.sqrt(cv2.max(cv2.subtract(square, cv2.multiply(mean, mean)), 0.0))
+    margin = cv2.max(cv2.multiply(std, p.low_contrast_std), p.low_contrast_floor)
+    binary = np.where(cv2.subtract(g, mean) > margin, np.uint8(255), np.uint8(0))
+    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
+    cv2.bitwise_or(binary, clipped, dst=binary)
+    _clear_speckle(binary, p.speckle_window, p.speckle_density)
     return np.asarray(binary)
 
 

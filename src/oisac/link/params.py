@@ -41,6 +41,23 @@ class DetectorParams:
     """Least threshold window of the second cold pass and of the tracking window, pixels (odd)."""
     track_block: float = 0.6
     """Threshold window in the tracking window, in last marker sizes."""
+    low_contrast_floor: float = 1.0
+    """Low-contrast passes: a pixel is white if it is this many grey levels above the mean of its
+    window, or ``low_contrast_std`` of the window's standard deviations if that is more (a dim
+    or backlit screen's rings are a few grey levels deep; the noise of a flat area is cleared
+    as speckle)."""
+    low_contrast_std: float = 0.3
+    """Low-contrast passes: the margin above the window's mean, in its standard deviations."""
+    low_contrast_fractions: tuple[int, ...] = (20, 40, 80)
+    """Cold search, when the passes above found no screen whose packet decodes: one
+    low-contrast pass per entry, the threshold window the image width over it (at least
+    ``min_block_far``). Not in clutter (a pass over ``max_candidates``): look-alikes do not
+    hide in low contrast, and the work stays that of the two passes above. The tracking window
+    has one too, at its own window. Default mode only: the paper mode's packet has no check
+    (a majority vote of repeated bits), so every screen they add could give a wrong packet."""
+    low_contrast_edge: float = 6.0
+    """Low-contrast passes: least white-black spread of a short edge's template and of the
+    stripe samples, grey levels (``template_contrast`` and ``stripe_contrast`` elsewhere)."""
     speckle_window: int = 9
     """Window of the speckle test, pixels."""
     speckle_density: float = 0.15
@@ -51,6 +68,9 @@ class DetectorParams:
     """Area of the hole over the outer contour (the layout's is (4/6)^2; blur moves it a lot)."""
     core_ratio: tuple[float, float] = (0.02, 0.45)
     """Area of the core over the outer contour (the layout's is (2/6)^2)."""
+    hole_core_ratio: tuple[float, float] = (0.06, 0.6)
+    """Low-contrast passes, markers found from their black ring: area of the core over the
+    ring's outer border (the layout's is (2/4)^2)."""
     min_area_px: float = 20.0
     """Least area of a candidate's outer contour, pixels."""
     min_convexity: float = 0.8
@@ -181,6 +201,11 @@ class DetectorParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"DetectorParams.{name} must be a positive integer, got {value!r}")
+        for f in self.low_contrast_fractions:
+            if isinstance(f, bool) or not isinstance(f, int) or f < 1:
+                raise InputError(
+                    f"DetectorParams.low_contrast_fractions must hold positive integers, got {f!r}"
+                )
         if self.max_candidates < 4:
             raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
 

@@ -122,15 +122,19 @@ class Receiver:
         # for ranking screens, each cell's centre and four corners of its inner half
         rank_samples = self._matrix.sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
         score_data = self.mode is Mode.DEFAULT and not self.layout.stripes_long
-        self._ranker = ScreenRanker(
-            self.layout,
-            self.params,
-            rank_samples,
-            len(_RANK_SUBS),
-            self._homographies,
-            self._warp(),
-            score_data,
-        )
+        p = self.params
+        # the low-contrast passes check the edges and stripes of their screens against their
+        # own least contrast
+        low = replace(p, template_contrast=p.low_contrast_edge, stripe_contrast=p.low_contrast_edge)
+        self._rankers = {
+            q: ScreenRanker(
+                self.layout, q, rank_samples, len(_RANK_SUBS), self._homographies, self._warp(), score_data
+            )
+            for q in (p, low)
+        }
+        self._low_params = low
+        # only the default mode's check is strong enough for the screens they add
+        self._low_passes = self.mode is Mode.DEFAULT
         self._last: np.ndarray | None = None  # last marker centres, (4, 2)
         self._rings: np.ndarray | None = None  # last outer-ring centre lines, (4, 4, 2)
         self._last_size = 0.0
@@ -332,27 +336,35 @@ class Receiver:
             # a window several markers wide suits near screens; far ones need a small one,
             # or their one-module rings blur into the mean and vanish
             width = gray.shape[1]
-            blocks = [
-                max(p.min_block_near, (width // p.block_fraction_near) | 1),
-                max(p.min_block_far, (width // p.block_fraction_far) | 1),
+            passes = [
+                (max(p.min_block_near, (width // p.block_fraction_near) | 1), False),
+                (max(p.min_block_far, (width // p.block_fraction_far) | 1), False),
             ]
             if self._cluttered:  # degraded mode: one pass per image, in turn
-                blocks = [blocks[self._frame % 2]]
+                passes = [passes[self._frame % 2]]
+            elif self._low_passes:  # then, if nothing decoded, the low-contrast passes
+                passes += [(max(p.min_block_far, (width // f) | 1), True) for f in p.low_contrast_fractions]
             self._cluttered = False
         else:
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
             if min(roi.shape[:2]) < p.min_window_px:
                 return
-            blocks = [max(p.min_block_far, int(p.track_block * self._last_size) | 1)]
-        for n, block in enumerate(blocks):
-            if not more():
+            block = max(p.min_block_far, int(p.track_block * self._last_size) | 1)
+            passes = [(block, False), (block, True)] if self._low_passes else [(block, False)]
+        standard = sum(not low for _, low in passes)
+        seen_clutter = False
+        for n, (block, low) in enumerate(passes):
+            if not more() or (low and seen_clutter):
                 return
             t = time.perf_counter()
-            rotation = len(blocks) * self._frame + n  # each pass and frame gathers elsewhere
-            cands = find_candidates(roi, block, (x0, y0), p, rotation, state.counters)
+            rotation = standard * self._frame + n  # each pass and frame gathers elsewhere
+            cands = find_candidates(
+                roi, block, (x0, y0), p, rotation, state.counters, low, self.layout.marker_modules
+            )
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             cluttered = window is None and len(cands) >= p.max_candidates
+            seen_clutter |= len(cands) >= p.max_candidates
             if cluttered:
                 self._cluttered = True
                 state.counters["cluttered"] = 1
@@ -361,7 +373,8 @@ class Receiver:
                 state.budget_start -= state.budget[0] - left  # so that the count stays true
                 state.budget[0] = left
             t = time.perf_counter()
-            for found in self._match(gray, cands, window is not None, state, rotation, cluttered):
+            q = self._low_params if low else p
+            for found in self._match(gray, cands, window is not None, state, rotation, cluttered, q):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
@@ -377,15 +390,16 @@ class Receiver:
         state: _Image,
         rotation: int,
         cluttered: bool,
+        p: DetectorParams,
     ) -> Iterator[_Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
         Screens at the points in ``state.tried`` (already decoded in this image) are skipped;
-        the order is :class:`~oisac.link.ranking.ScreenRanker`'s.
+        the order is :class:`~oisac.link.ranking.ScreenRanker`'s, with the contrasts of ``p``
+        (the receiver's parameters, or the low-contrast passes' version of them).
         """
         if len(cands) < 4:
             return
-        p = self.params
         if tracking and self._last is not None:
             near = nearest_quad(cands, self._last, self._last_size, p)
             index = {id(c): n for n, c in enumerate(cands)}
@@ -402,7 +416,7 @@ class Receiver:
         failed = self._failed.failed_at(coarse.mean(axis=1), sizes)
         tried = np.array(state.tried).reshape(-1, 4, 2)
         work = state.counters
-        order = self._ranker.order(gray, coarse, sizes, ids, failed, tried, rotation, cluttered, work)
+        order = self._rankers[p].order(gray, coarse, sizes, ids, failed, tried, rotation, cluttered, work)
         for n in order.tolist():
             quad = [cands[k] for k in quads[n].tolist()]
             points, rings = coarse[n], None

@@ -1,0 +1,112 @@
+"""Screens of low contrast: a dim or backlit panel, a TN panel off-axis, beside a bright scene.
+
+The auto-exposure of a camera that sees a window or a lit wall sets the leader's panel a few
+tens of grey levels deep; the receiver's standard binarisation (a fixed offset above the local
+mean) blanks its markers' rings, and a bright background beside the panel lifts the local
+mean over the panel's white. The low-contrast passes
+(:func:`oisac.link.markers._binarise_low_contrast`) find them; the packet's check still
+decides what is accepted.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from oisac.errors import InputError
+from oisac.link.codec import encode_default
+from oisac.link.markers import find_candidates
+from oisac.link.packet import Packet, VelocityLimits
+from oisac.link.params import DEFAULT_PARAMS, DetectorParams
+from oisac.link.receiver import Receiver
+from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.geometry import RelativePose
+from oisac.sim.camera_model import CameraEffects, CameraModel
+
+TX = FrameRenderer()
+PACKET = Packet(0.25, -0.08, 321)
+MAX_POINT_ERROR_PX = 0.5
+
+
+def _blinds(level: int = 210, period: int = 24) -> np.ndarray:
+    """A bright, striped scene (window blinds) around the panel: (480, 640, 3) BGR."""
+    bg = np.full((480, 640, 3), 60, np.uint8)
+    bg[(np.arange(480) // (period // 2)) % 2 == 0] = level
+    return bg
+
+
+def _shot(distance: float, angle_deg: float, black: float, white: float, blur: float, seed: int):
+    cam = CameraModel(np.random.default_rng(seed))
+    pose = RelativePose.from_screen_distance(distance, math.radians(angle_deg))
+    effects = CameraEffects(
+        defocus_sigma_px=blur,
+        noise_sigma=1.5,
+        jpeg_quality=90,
+        black_level=black,
+        white_level=white,
+        bezel_m=0.004,
+    )
+    return cam.capture(TX.render(PACKET), pose, effects, background=_blinds())
+
+
+def _bits(packet: Packet) -> np.ndarray:
+    return encode_default(packet, VelocityLimits(), layout_mask=TX.layout.check_mask)
+
+
+# (distance m, view angle deg, black level, white level, defocus px): every one of these was
+# lost by the receiver before the low-contrast passes (no markers), with every seed below
+LOW_CONTRAST = [(0.8, 30.0, 20.0, 50.0, 1.5), (1.2, 0.0, 15.0, 45.0, 1.0), (1.0, 40.0, 30.0, 70.0, 1.0)]
+
+
+@pytest.mark.parametrize("case", LOW_CONTRAST)
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_dim_screen_before_a_bright_scene_gives_its_exact_packet(case, seed):
+    shot = _shot(*case, seed)
+    r = Receiver().receive(shot.image)
+    assert r.status == "ok" and r.packet is not None, r.reason
+    assert np.array_equal(_bits(r.packet), _bits(PACKET))
+    assert r.points is not None
+    assert np.abs(r.points - shot.points).max() < MAX_POINT_ERROR_PX
+
+
+def _found(gray: np.ndarray, points: np.ndarray, fractions: tuple[int, ...], low: bool) -> int:
+    """How many of the true marker centres some pass finds a candidate within 2 px of."""
+    found = np.zeros(len(points), dtype=bool)
+    for f in fractions:
+        block = max(DEFAULT_PARAMS.min_block_far, gray.shape[1] // f | 1)
+        cands = find_candidates(gray, block, low_contrast=low, modules=TX.layout.marker_modules)
+        for c in cands:
+            found |= np.hypot(*(points - c.centre).T) < 2.0
+    return int(found.sum())
+
+
+def test_the_standard_passes_miss_the_dim_markers_and_the_low_contrast_ones_find_them():
+    shot = _shot(0.8, 30.0, 20.0, 50.0, 1.5, 0)
+    gray = np.asarray(cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY))
+    p = DEFAULT_PARAMS
+    assert _found(gray, shot.points, (p.block_fraction_near, p.block_fraction_far), False) < 4
+    assert _found(gray, shot.points, p.low_contrast_fractions, True) == 4
+
+
+def test_a_dim_screen_is_tracked_on_with_the_exact_packets():
+    rx = Receiver()
+    cam = CameraModel(np.random.default_rng(4))
+    effects = CameraEffects(defocus_sigma_px=1.2, noise_sigma=1.5, black_level=20.0, white_level=50.0)
+    for n in range(6):
+        packet = Packet(0.1 + 0.02 * n, 0.05, 100 + n)
+        pose = RelativePose.from_screen_distance(0.9 + 0.002 * n, math.radians(25))
+        shot = cam.capture(TX.render(packet), pose, effects, background=_blinds())
+        r = rx.receive(shot.image)
+        assert r.packet is not None, (n, r.reason)
+        assert np.array_equal(_bits(r.packet), _bits(packet))
+        assert r.points is not None and np.abs(r.points - shot.points).max() < MAX_POINT_ERROR_PX
+
+
+def test_low_contrast_parameters_are_checked():
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_fractions=(20, 0))
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_fractions=(True,))  # type: ignore[arg-type]
