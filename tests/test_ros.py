@@ -371,9 +371,10 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     from oisac.cli.tools import ros_environment
 
     short = tmp_path / "column.toml"
-    short.write_text(
-        'name = "column"\nduration = 8.0\ns0 = [0.9, 0.0, 0.0]\n\n[[segment]]\nduration = 8.0\nv = 0.1\n'
-        "omega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
+    short.write_text(  # 9 s at 0.1 m/s, then a stop its planner shows 1.7 s ahead
+        'name = "column"\nduration = 10.0\ns0 = [0.9, 0.0, 0.0]\nplan_horizon = 1.7\n\n'
+        "[[segment]]\nduration = 9.0\nv = 0.1\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n\n"
+        "[[segment]]\nduration = 1.0\nv = 0.0\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
         encoding="utf-8",
     )
     env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
@@ -394,6 +395,22 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     ], nodes.stderr
     launch = ["roslaunch", "oisac", "sim_column.launch", "robots:=3", f"scenario:={short}"]
     proc = subprocess.Popen(launch, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while subprocess.run(["rostopic", "list"], env=env, capture_output=True, timeout=30).returncode != 0:
+        assert time.monotonic() < deadline, "the column's master never came up"
+        time.sleep(0.5)
+    # the leader's planned stop, passed down the column: listened for from the start (it is
+    # published only in the 1.7 s before the stop)
+    plan_echo = {
+        robot: subprocess.Popen(
+            ["rostopic", "echo", "-n", "1", f"/{robot}/follower/plan"],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        for robot in ("robot1", "robot2")
+    }
     try:
         time.sleep(5.0)
         hops = {}
@@ -408,14 +425,23 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
             data = echo.stdout.split("data: [")[1].split("]")[0]
             hops[robot] = [float(x) for x in data.split(",")]
         text = proc.communicate(timeout=180)[0]
+        plans = {}
+        for robot, echo in plan_echo.items():
+            out = echo.communicate(timeout=30)[0]
+            data = out.split("data: [")[1].split("]")[0]
+            plans[robot] = [float(x) for x in data.split(",")]
     finally:
         proc.kill()
+        for echo in plan_echo.values():
+            echo.kill()
     # robot 1 relays the leader's own packets; robot 2 what robot 1's screen relayed, through its
     # camera: one hop more, and older
     assert hops["robot1"][3] == 1.0 and hops["robot2"][3] == 2.0, hops
     assert hops["robot2"][2] > hops["robot1"][2] > 0.0
     assert abs(hops["robot2"][0] - 0.1) < 0.01  # the leader's 0.1 m/s
-    assert "the scenario ended at 8 s" in text, text[-3000:]
+    for robot, (v, lead) in plans.items():  # the stop to come, within the planner's horizon
+        assert abs(v) < 1e-3 and 0.0 < lead <= 1.7, (robot, plans)
+    assert "the scenario ended at 10 s" in text, text[-3000:]
     status = [line for line in text.splitlines() if "sim_pair: t " in line]
     assert status, text[-3000:]
     last = status[-1]

@@ -35,7 +35,10 @@ after its arrival; later ones are refused as from the future) and ``~column_desi
 (``predecessor``, default, or ``leader``: in a column, publish on ``~relay``
 (std_msgs/Float32MultiArray ``[v, accel, age, hops]``, every period) what this follower knows of
 the column's leader, for its own screen node to relay, and let the relays of the robot ahead cap
-its feed-forward; see :mod:`oisac.control.column`).
+its feed-forward; see :mod:`oisac.control.column`; and on ``~plan``, ``[v, lead]``, the planned
+stop of the robot ahead still to come, for its screen node's ``~plan_topic``, see
+:mod:`oisac.control.preview`). A plan packet on the screen ahead (a leader whose planner shows
+its next speed change) caps the oisac follower's feed-forward from the moment it is due.
 """
 
 from __future__ import annotations
@@ -170,6 +173,10 @@ class FollowerNode:
         self.pub_relay = (
             rospy.Publisher("~relay", Float32MultiArray, queue_size=1) if self.config.column.relays else None
         )
+        # the planned stop of the robot ahead, passed on to this robot's screen node (~plan_topic)
+        self.pub_plan = (
+            rospy.Publisher("~plan", Float32MultiArray, queue_size=1) if self.config.column.relays else None
+        )
         self._worker.start()
         rospy.on_shutdown(self.shutdown)
         rospy.Subscriber(
@@ -272,6 +279,7 @@ class FollowerNode:
             cmd = self.follower.step(now, self.s_bar, own_velocity=self._own_velocity(now))
             s_meas, u_hat = self.follower.s_meas, self.follower.u_hat
             relay = self.follower.relay(now) if self.pub_relay is not None else None
+            plan = self.follower.relay_plan(now) if self.pub_plan is not None else None
         twist = Twist()
         twist.linear.x, twist.angular.z = float(cmd[0]), float(cmd[1])
         self.pub_cmd.publish(twist)
@@ -283,6 +291,8 @@ class FollowerNode:
         self.pub_leader.publish(lv)
         if relay is not None and self.pub_relay is not None:
             self.pub_relay.publish(Float32MultiArray(data=[relay.v, relay.accel, relay.age, relay.hops]))
+        if plan is not None and self.pub_plan is not None:
+            self.pub_plan.publish(Float32MultiArray(data=[plan.v, plan.lead]))
 
     def diagnostics(self) -> dict[str, Any]:
         """The counts since the last call (and reset them), as the ``~diagnostics`` line reports them.

@@ -26,6 +26,9 @@ with it), ``~sim_clock``
 real time; run every node with ``/use_sim_time`` true, as ``sim_loop.launch sim_time:=true``
 does, and the loop runs in simulated time and its bags replay exactly), ``~layout`` (the
 screen layout file the camera models see, the leader screen's; default the scenario's mode's).
+A scenario with a ``plan_horizon`` has the leader's planner publish its next speed change on
+``leader/plan`` (std_msgs/Float32MultiArray ``[v, lead]``), which ``sim_loop.launch`` and
+``sim_column.launch`` give the leader's screen node as its ``~plan_topic``.
 """
 
 from __future__ import annotations
@@ -42,8 +45,10 @@ from geometry_msgs.msg import Pose2D, Twist
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Float32MultiArray
 
 from oisac.control.law import VelocityLimits, formation_error
+from oisac.control.preview import next_plan
 from oisac.core.kinematics import relative_pose, world_leader
 from oisac.errors import OisacError
 from oisac.link.packet import Mode
@@ -129,6 +134,10 @@ class SimPairNode:
             str(rospy.get_param("~leader_velocity_topic", "leader/cmd_vel")), Twist, queue_size=10
         )
         self.pub_leader_odom = rospy.Publisher("leader/odom", Odometry, queue_size=1)
+        # the leader's planner: its next speed change, for its screen node's ~plan_topic
+        self.pub_leader_plan = (
+            rospy.Publisher("leader/plan", Float32MultiArray, queue_size=1) if sc.plan_horizon > 0 else None
+        )
         self.pub_truth = rospy.Publisher("~relative_pose", Pose2D, queue_size=1)
         self.pub_error = rospy.Publisher("~formation_error", Pose2D, queue_size=1)
         self._wire(n)
@@ -268,9 +277,15 @@ class SimPairNode:
     def _on_publish(self, _event: object) -> None:
         with self._lock:
             u = self.u_lcmd.copy()  # the leader publishes its command, as a robot's planner does
+            t = self._t
         twist = Twist()
         twist.linear.x, twist.angular.z = float(u[0]), float(u[1])
         self.pub_leader_vel.publish(twist)
+        if self.pub_leader_plan is not None:
+            sc = self.scenario
+            plan = next_plan(t, sc.segment_at(t)[1].v, sc.speed_changes(), sc.plan_horizon)
+            if plan is not None:
+                self.pub_leader_plan.publish(Float32MultiArray(data=[plan.v, plan.lead]))
 
     def _on_camera(self, _event: object) -> None:
         with self._lock:

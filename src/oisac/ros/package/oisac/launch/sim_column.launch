@@ -4,7 +4,8 @@
        follower's camera on the screen of the robot ahead. The leader's screen shows its
        velocity; follower i, in namespace robot<i>, runs its follower node and a screen node of
        its own showing its command to robot<i+1>, and with column_design:=leader (the default)
-       also relaying the column leader's speed (oisac.control.column). robots: 3 to 6. -->
+       also relaying the column leader's speed (oisac.control.column) and passing a planned stop
+       on (oisac.control.preview; a scenario with plan_horizon). robots: 3 to 6. -->
   <arg name="robots" default="3"/>
   <arg name="scenario" default="straight"/>
   <arg name="follower" default="oisac"/>
@@ -14,6 +15,7 @@
   <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
   <arg name="column_design" default="leader"/>  <!-- leader | predecessor -->
   <arg name="relay" value="$(eval 'follower/relay' if arg('column_design') == 'leader' else '')"/>
+  <arg name="plan" value="$(eval 'follower/plan' if arg('column_design') == 'leader' else '')"/>
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <node pkg="oisac" type="sim_pair" name="sim_pair" output="screen" required="true">
     <param name="scenario" value="$(arg scenario)"/>
@@ -27,6 +29,7 @@
     <arg name="velocity_topic" value="leader/cmd_vel"/>
     <arg name="show" value="false"/>
     <arg name="layout" value="$(arg layout)"/>
+    <arg name="plan_topic" value="leader/plan"/>  <!-- sim_pair's planner, with a plan_horizon -->
   </include>
   <group ns="robot1" if="$(eval arg('robots') &gt; 1)">
     <include file="$(find oisac)/launch/follower.launch">
@@ -40,6 +43,7 @@
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="relay_topic" value="$(arg relay)"/>
+      <arg name="plan_topic" value="$(arg plan)"/>
     </include>
   </group>
   <group ns="robot2" if="$(eval arg('robots') &gt; 2)">
@@ -54,6 +58,7 @@
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="relay_topic" value="$(arg relay)"/>
+      <arg name="plan_topic" value="$(arg plan)"/>
     </include>
   </group>
   <group ns="robot3" if="$(eval arg('robots') &gt; 3)">
@@ -68,6 +73,7 @@
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="relay_topic" value="$(arg relay)"/>
+      <arg name="plan_topic" value="$(arg plan)"/>
     </include>
   </group>
   <group ns="robot4" if="$(eval arg('robots') &gt; 4)">
@@ -82,6 +88,7 @@
       <arg name="show" value="false"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="relay_topic" value="$(arg relay)"/>
+      <arg name="plan_topic" value="$(arg plan)"/>
     </include>
   </group>
   <group ns="robot5" if="$(eval arg('robots') &gt; 5)">

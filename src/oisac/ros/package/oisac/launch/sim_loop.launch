@@ -19,6 +19,7 @@
     <arg name="velocity_topic" value="leader/cmd_vel"/>
     <arg name="show" value="false"/>
     <arg name="layout" value="$(arg layout)"/>
+    <arg name="plan_topic" value="leader/plan"/>  <!-- sim_pair's planner, with a plan_horizon -->
   </include>
   <include file="$(find oisac)/launch/follower.launch">
     <arg name="follower" value="$(arg follower)"/>
