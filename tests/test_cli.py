@@ -112,6 +112,19 @@ def test_run_keeps_dotted_names_per_follower_and_prints_the_braking_distance(tmp
     assert "ekf_settings" not in lines["oisac"]
 
 
+def test_run_takes_a_planned_or_an_unannounced_stop(tmp_path, capsys):
+    got = {}
+    for stop in ("planned", "unannounced"):
+        argv = ["run", "braking_v0.3", "--stop", stop, "--seed", "1001", "--out", str(tmp_path)]
+        assert main(argv) == 0
+        got[stop] = json.loads(capsys.readouterr().out)["headline"]["braking_distance_m"]
+    assert (tmp_path / "braking_v0.3_oisac.csv").exists()
+    assert (tmp_path / "braking_v0.3_unannounced_oisac.csv").exists()  # neither overwrites the other
+    assert got["planned"] < 0.5 * got["unannounced"]  # the planned stop: braking with the leader
+    with pytest.raises(SystemExit):
+        main(["run", "braking_v0.3", "--stop", "sudden", "--out", str(tmp_path)])
+
+
 def test_run_with_the_ideal_robot_and_bad_arguments(tmp_path, capsys):
     assert main(["run", "straight", "--robot", "ideal", "--out", str(tmp_path), "--seed", "2"]) == 0
     info = json.loads(capsys.readouterr().out)

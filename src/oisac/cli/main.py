@@ -23,7 +23,7 @@ from oisac.cli.checks import (
     regular_file,
 )
 from oisac.cli.link import decode, demo, frame, layout, link_bench
-from oisac.cli.run import COLUMN_NAME, run, run_column, tune_ekf
+from oisac.cli.run import COLUMN_NAME, STOPS, run, run_column, tune_ekf
 from oisac.cli.tools import keygen, ros_sim
 from oisac.errors import OisacError
 from oisac.files import one_line
@@ -334,6 +334,14 @@ def _parser() -> argparse.ArgumentParser:
         default="leader",
         help="for column<N>: screens relay the leader's speed too (leader, default) or not (predecessor)",
     )
+    r.add_argument(
+        "--stop",
+        choices=list(STOPS),
+        default="planned",
+        help="for braking_v<v> and column<N>: the leader's stop planned and shown 1.7 s ahead on its "
+        "screen (planned, default, as the experiments' headline) or unannounced (files named "
+        "<name>_unannounced)",
+    )
     return p
 
 
@@ -379,9 +387,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             return ros_sim(args.scenario, args.follower, speed=args.speed)
         if args.command == "run":
             if COLUMN_NAME.fullmatch(args.scenario):
-                return run_column(args.scenario, args.out, args.seed, args.column_design, layout=lay)
+                return run_column(
+                    args.scenario, args.out, args.seed, args.column_design, layout=lay, stop=args.stop
+                )
             return run(
-                args.scenario, args.follower, args.out, args.seed, args.video, robot=args.robot, layout=lay
+                args.scenario,
+                args.follower,
+                args.out,
+                args.seed,
+                args.video,
+                robot=args.robot,
+                layout=lay,
+                stop=args.stop,
             )
         if args.command == "tune-ekf":
             return tune_ekf(args.out, args.workers, scheduler=args.scheduler)

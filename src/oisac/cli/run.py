@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, output_file
+from oisac.control.preview import PLAN_HORIZON
 from oisac.errors import InputError, OisacError
 from oisac.link.layout import ScreenLayout
 from oisac.link.receiver import RxResult
@@ -30,8 +31,12 @@ def run_column(
     design: str = "leader",
     out: TextIO | None = None,
     layout: ScreenLayout | None = None,
+    stop: str = "planned",
 ) -> int:
     """``oisac run column<N>``: a column of N robots (3 to 6) braking from 0.3 m/s.
+
+    ``stop``: ``planned`` (the leader's screen shows the stop :data:`PLAN_HORIZON` s ahead) or
+    ``unannounced`` (the file is then ``<name>_unannounced_<design>.json``).
 
     Writes ``<name>_<design>.json``: per follower (``followers``: ``index``, ``eps_x_max_abs``,
     ``eps_y_max_abs``, ``peak_m``, ``rms_m``, ``braking_m``, ``min_gap_m``), the string-stability
@@ -48,11 +53,17 @@ def run_column(
         raise InputError(f"a column is column3 to column6 (robots, the leader included), got {name!r}")
     if design not in DESIGNS:
         raise InputError(f"--column-design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    horizon = _horizon(stop)
     if seed is not None:
         check_int(seed, "--seed", 0, MAX_SEED)
     output_dir(out_dir)
+    if not horizon:
+        name = f"{name}_unannounced"
     try:
-        summary = column_braking(robots, design, 1001 if seed is None else seed, layout=layout)
+        summary = column_braking(
+            robots, design, 1001 if seed is None else seed, layout=layout, plan_horizon=horizon
+        )
+        summary["stop"] = stop
         info = dict(json_ready(summary))
     except KeyboardInterrupt:
         print("interrupted; a column run keeps nothing until it ends", file=sys.stderr)
@@ -66,8 +77,21 @@ def run_column(
     return 0
 
 
-def resolve_scenario(name: str) -> Any:
+STOPS = ("planned", "unannounced")
+
+
+def _horizon(stop: str) -> float:
+    """The plan horizon of a braking trial whose stop is ``stop`` (planned or unannounced)."""
+    if stop not in STOPS:
+        raise InputError(f"--stop must be one of {', '.join(STOPS)}, got {stop!r}")
+    return PLAN_HORIZON if stop == "planned" else 0.0
+
+
+def resolve_scenario(name: str, stop: str = "planned") -> Any:
     """A built-in scenario, ``braking_v<v>`` (the experiments' braking trial at v m/s), or a TOML file.
+
+    ``stop``: a ``braking_v<v>`` trial's stop is planned (shown :data:`PLAN_HORIZON` s ahead) or
+    unannounced (named ``braking_v<v>_unannounced``).
 
     Raises:
         InputError: A ``braking_v<v>`` speed out of range.
@@ -86,7 +110,9 @@ def resolve_scenario(name: str) -> Any:
             level = math.nan
         if not 0.0 < level <= 0.6:
             raise InputError(f"braking_v<v> needs a leader speed 0 < v <= 0.6 m/s, got {name!r}")
-        return fm.braking_scenario(level)
+        horizon = _horizon(stop)
+        sc = fm.braking_scenario(level, plan_horizon=horizon)
+        return sc if horizon else sc.with_(name=f"{sc.name}_unannounced")
     if not name.endswith(".toml") and "/" not in name and not Path(name).exists():
         names = ", ".join(sorted(known))
         raise InputError(f"no scenario {name!r}: a built-in one ({names}, braking_v<v>) or a .toml file")
@@ -144,6 +170,7 @@ def run(
     out: TextIO | None = None,
     robot: str = "turtlebot2",
     layout: ScreenLayout | None = None,
+    stop: str = "planned",
 ) -> int:
     """Run one scenario (a TOML file, a built-in name or ``braking_v<v>``) and write its log.
 
@@ -169,7 +196,7 @@ def run(
         raise InputError(f"--robot must be one of {', '.join(models)}, got {robot!r}")
     if seed is not None:
         check_int(seed, "--seed", 0, MAX_SEED)
-    sc = resolve_scenario(scenario)
+    sc = resolve_scenario(scenario, stop)
     ekf = et.tuned_ekf() if follower == "ekf" else None
     output_dir(out_dir)
     stem = f"{sc.name}_{follower}"  # names keep their dots (braking_v0.3_oisac.csv)

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from oisac.control.column import RELAY_EVERY, ColumnParams
+from oisac.control.preview import PLAN_HORIZON
 from oisac.errors import InputError
 from oisac.experiments.formation import braking_distance, braking_scenario
 from oisac.link.layout import ScreenLayout
@@ -70,6 +71,12 @@ def _u_shape() -> Scenario:
 
 COLUMNS: tuple[ColumnCase, ...] = (
     ColumnCase("braking from 0.3 m/s, 5 robots", braking_scenario(0.3), 4, braking=True),
+    ColumnCase(
+        "braking from 0.3 m/s, 5 robots, the stop planned",
+        braking_scenario(0.3, plan_horizon=PLAN_HORIZON),
+        4,
+        braking=True,
+    ),
     ColumnCase("straight, 4 robots", _straight(), 3),
     ColumnCase("U-shape, 3 robots", _u_shape(), 2),
     ColumnCase("straight, middle follower blind 1 s, 5 robots", _straight(), 4, blind=(2, 8.0, 1.0)),
@@ -105,11 +112,13 @@ def column_braking(
     seed: int = 1001,
     speed: float = 0.3,
     layout: ScreenLayout | None = None,
+    plan_horizon: float = 0.0,
 ) -> dict[str, Any]:
     """A column of ``robots`` (3 to 6, the leader included) braking from ``speed`` m/s: its summary.
 
     The summary is :func:`column_summary`'s, with the design, robots, seed and speed, and the
-    layout's id (``layout``: every screen's; None: the built-in one).
+    layout's id (``layout``: every screen's; None: the built-in one). With a ``plan_horizon`` (s)
+    the leader's stop is planned and shown that long ahead (:mod:`oisac.control.preview`).
 
     Raises:
         InputError: ``robots`` outside 3..6, or an unknown design.
@@ -117,11 +126,21 @@ def column_braking(
     if isinstance(robots, bool) or not isinstance(robots, int) or not 3 <= robots <= 6:
         raise InputError(f"a column has 3 to 6 robots, got {robots!r}")
     case = ColumnCase(
-        f"braking from {speed} m/s, {robots} robots", braking_scenario(speed), robots - 1, braking=True
+        f"braking from {speed} m/s, {robots} robots",
+        braking_scenario(speed, plan_horizon=plan_horizon),
+        robots - 1,
+        braking=True,
     )
     out = column_summary(case, run_case(case, seed, design, layout))
     lay = layout or ScreenLayout()
-    out.update(design=design, robots=robots, seed=seed, speed_mps=speed, layout_id=lay.layout_id)
+    out.update(
+        design=design,
+        robots=robots,
+        seed=seed,
+        speed_mps=speed,
+        layout_id=lay.layout_id,
+        plan_horizon_s=plan_horizon,
+    )
     return out
 
 
