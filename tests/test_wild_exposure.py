@@ -110,3 +110,22 @@ def test_low_contrast_parameters_are_checked():
         DetectorParams(low_contrast_fractions=(20, 0))
     with pytest.raises(InputError):
         DetectorParams(low_contrast_fractions=(True,))  # type: ignore[arg-type]
+
+
+def test_a_dim_screen_whose_packet_fails_is_not_reported():
+    # the low-contrast passes' checks are weaker: their screens count only if they decode
+    screen = TX.render(PACKET)
+    x0, y0, x1, y1 = (round(v) for v in TX.layout.data_rect_px)
+    cells = np.random.default_rng(8).integers(0, 2, size=(16, 12)).astype(np.uint8) * 255
+    screen[y0:y1, x0:x1] = cv2.resize(cells, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+    cam = CameraModel(np.random.default_rng(0))
+    pose = RelativePose.from_screen_distance(0.8, math.radians(30))
+    effects = CameraEffects(
+        defocus_sigma_px=1.5, noise_sigma=1.5, black_level=20.0, white_level=50.0, bezel_m=0.004
+    )
+    shot = cam.capture(screen, pose, effects, background=_blinds())
+    rx = Receiver()
+    for _ in range(2):
+        r = rx.receive(shot.image)
+        assert r.packet is None and r.points is None and r.status == "no_markers"
+        assert r.counters.get("decoded", 0) >= 1  # it was found, and its packet tried

@@ -219,8 +219,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     ap.add_argument("--no-torn", action="store_true", help="one screen frame per camera frame")
+    ap.add_argument(
+        "--points",
+        nargs="+",
+        metavar="D,A",
+        help="only these points, each distance (m) and view angle (deg), e.g. 0.5,0 1,20 "
+        "(default: the distance and angle tables); same frames as in the full run",
+    )
     args = ap.parse_args(argv)
     tasks = [(d, 0.0) for d in DISTANCES] + [(1.0, a) for a in VIEW_ANGLES]
+    if args.points:
+        try:
+            tasks = [(float(d), float(a)) for d, a in (p.split(",") for p in args.points)]
+        except ValueError:
+            ap.error(f"--points takes DISTANCE,ANGLE pairs, got {' '.join(args.points)}")
     points, torn_counts, records = [], [], []
     done: dict[tuple[float, float], tuple[LinkPoint, list[FrameRecord]]] = {}
     for d, a in tasks:

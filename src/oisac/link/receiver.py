@@ -54,13 +54,18 @@ _RANK_SUBS = [0, 2, 4, 6, 8]  # of a cell's 3 x 3 sub-samples: the corners and t
 
 @dataclass(frozen=True)
 class _Found:
-    """A screen found in an image: centres, screen-to-image homography, ring fits, size."""
+    """A screen found in an image: centres, screen-to-image homography, ring fits, size.
+
+    ``low``: found by a low-contrast pass, whose weaker checks let more look-alikes through:
+    such a screen is reported (and followed) only if its packet decodes.
+    """
 
     points: np.ndarray
     homography: np.ndarray
     rings: np.ndarray | None
     size: float
     tracked: bool
+    low: bool = False
 
 
 @dataclass
@@ -248,7 +253,12 @@ class Receiver:
                 if r.packet is not None
             )
         else:
-            primary, sightings = state.found[0], ()
+            firm = [f for f in state.found if not f[0].low]
+            if not firm:
+                self._last = self._rings = None
+                reason = "no screen of the low-contrast passes decoded"
+                return RxResult("no_markers", None, None, reason, timings, counters=state.counters)
+            primary, sightings = firm[0], ()
         found, result, _ = primary
         self._track_fails = 0 if result.packet is not None else self._track_fails + 1
         self._last, self._rings, self._last_size = found.points, found.rings, found.size
@@ -374,7 +384,7 @@ class Receiver:
                 state.budget[0] = left
             t = time.perf_counter()
             q = self._low_params if low else p
-            for found in self._match(gray, cands, window is not None, state, rotation, cluttered, q):
+            for found in self._match(gray, cands, window is not None, state, rotation, cluttered, q, low):
                 timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
                 yield found
                 t = time.perf_counter()
@@ -391,12 +401,14 @@ class Receiver:
         rotation: int,
         cluttered: bool,
         p: DetectorParams,
+        low: bool,
     ) -> Iterator[_Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
         Screens at the points in ``state.tried`` (already decoded in this image) are skipped;
         the order is :class:`~oisac.link.ranking.ScreenRanker`'s, with the contrasts of ``p``
-        (the receiver's parameters, or the low-contrast passes' version of them).
+        (the receiver's parameters, or the low-contrast passes' version of them); ``low`` marks
+        the screens of a low-contrast pass.
         """
         if len(cands) < 4:
             return
@@ -426,7 +438,7 @@ class Receiver:
                 rings = self._refine(gray, outer, p.first_fit_range)
                 if rings is not None:
                     points = diagonal_centres(rings)
-            yield _Found(points, self._homography(points), rings, float(sizes[n]), tracked=tracking)
+            yield _Found(points, self._homography(points), rings, float(sizes[n]), tracking, low)
 
     def _homographies(self, points: np.ndarray) -> np.ndarray:
         """(M, 3, 3) homographies of (M, 4, 2) marker centres (see :meth:`_homography`)."""
