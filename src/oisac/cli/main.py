@@ -287,6 +287,35 @@ def _parser() -> argparse.ArgumentParser:
         help="run on simulated time (/clock, /use_sim_time) at this many times real time (default: wall)",
     )
 
+    de = sub.add_parser(
+        "design",
+        help="search screen layouts for a panel and a camera: the longest range at <= 1%% loss",
+        description="Search the screen-layout space (marker size and aspect, cell grid, quiet zone; the "
+        "data rate kept) for the longest range at <= 1% packet loss at view angles up to 60 deg, on the "
+        "randomised camera model and the sweep engine. Writes OUT/design_layout.toml (give it to the "
+        "other commands with --layout), OUT/design_report.md (today's default layout's range next to "
+        "the best's, on the same frames, and the front explored) and OUT/design.json.",
+    )
+    de.add_argument(
+        "--screen",
+        required=True,
+        metavar="WIDTHxHEIGHT_M@WxH_PX",
+        help="the leader's panel: active area in metres and resolution, e.g. 0.3442x0.1936@1920x1080",
+    )
+    de.add_argument(
+        "--camera",
+        type=Path,
+        help="the follower's OpenCV or ROS camera_info YAML (default 640x480, f 500 px)",
+    )
+    de.add_argument(
+        "--out", type=Path, default=Path("out") / "design", help="output folder (default out/design)"
+    )
+    de.add_argument("--seed", type=int, default=1, help="seed of every random draw (default 1)")
+    de.add_argument("--frames", type=int, help="frames a point in the final stage (default 300)")
+    de.add_argument("--screen-frames", type=int, help="frames a point in the screening stage (default 80)")
+    de.add_argument("--finalists", type=int, help="candidates the screening stage passes on (default 6)")
+    _add_sweep(de, resume=True)
+
     te = sub.add_parser("tune-ekf", help="tune the EKF follower off the test set; writes ekf_tuned.json")
     te.add_argument("--out", type=Path, help="file to write (default: the package's ekf_tuned.json)")
     _add_sweep(te, resume=False, workers=2)
@@ -402,6 +431,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.command == "tune-ekf":
             return tune_ekf(args.out, args.workers, scheduler=args.scheduler)
+        if args.command == "design":
+            from oisac.cli.design import design
+
+            return design(
+                args.screen,
+                args.camera,
+                args.out,
+                args.seed,
+                args.workers,
+                scheduler=args.scheduler,
+                resume=args.resume,
+                frames=args.frames,
+                screen_frames=args.screen_frames,
+                finalists=args.finalists,
+            )
         if args.command == "keygen":
             return keygen(args.output, args.passphrase, args.salt)
         return demo(args.out, args.frames, args.seed, args.workers, scheduler=args.scheduler)
