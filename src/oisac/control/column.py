@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from oisac.control.schedule import ShowSchedule
 from oisac.errors import InputError
 from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
 
@@ -64,7 +65,7 @@ class ColumnParams:
         return self.relay_every > 0
 
 
-class RelaySchedule:
+class RelaySchedule(ShowSchedule):
     """When a follower's screen shows a relay instead of its own velocity.
 
     A relay every ``every`` screen updates, and at once when the leader's acceleration state
@@ -77,22 +78,11 @@ class RelaySchedule:
     """
 
     def __init__(self, every: int) -> None:
-        self.every = every
-        self._updates = 0
-        self._left = 0  # updates still to carry the relay
-        self._accel = 0  # the leader's acceleration state last relayed
+        super().__init__(every, RELAY_REPEATS, initial=0)
 
-    def show(self, relay: Relay | None) -> bool:
+    def show(self, relay: Relay | None) -> bool:  # type: ignore[override]
         """One screen update, with what the follower could relay now: whether it shows ``relay``."""
-        self._updates += 1
-        if relay is None:
-            return False
-        if self._updates % self.every == 0 or relay.accel != self._accel:
-            self._accel, self._left = relay.accel, RELAY_REPEATS
-        if self._left <= 0:
-            return False
-        self._left -= 1
-        return True
+        return super().show(None if relay is None else relay.accel)
 
 
 @dataclass(frozen=True)

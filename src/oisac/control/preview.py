@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from oisac.control.schedule import ShowSchedule
 from oisac.errors import InputError
 from oisac.link.packet import RELAY_AGE_MAX, Plan
 
@@ -62,37 +63,24 @@ def next_plan(
     return None
 
 
-class PlanSchedule:
+class PlanSchedule(ShowSchedule):
     """When the leader's screen shows its plan instead of its own velocity.
 
-    A plan every ``every`` screen updates, and at once when a new plan appears; each on
-    :data:`PLAN_REPEATS` updates in a row (the screen's queue keeps only the newest message).
-    The simulator's world and the ROS screen node both schedule with it.
+    A plan every ``every`` screen updates, and at once when a new plan appears (another speed or
+    direction, or any plan after none); each on :data:`PLAN_REPEATS` updates in a row (the
+    screen's queue keeps only the newest message). The simulator's world and the ROS screen node
+    both schedule with it.
 
     Args:
         every: Screen updates per plan, at least 2.
     """
 
     def __init__(self, every: int = PLAN_EVERY) -> None:
-        if not isinstance(every, int) or isinstance(every, bool) or every < 2:
-            raise InputError(f"PlanSchedule.every must be an integer of at least 2, got {every!r}")
-        self.every = every
-        self._updates = 0
-        self._left = 0
-        self._last: tuple[float, int] | None = None  # the plan last shown (speed, direction)
+        super().__init__(every, PLAN_REPEATS, forget=True)
 
-    def show(self, plan: Plan | None) -> bool:
+    def show(self, plan: Plan | None) -> bool:  # type: ignore[override]
         """One screen update, with the plan in force now (or None): whether it shows ``plan``."""
-        self._updates += 1
-        if plan is None:
-            self._last, self._left = None, 0
-            return False
-        if self._updates % self.every == 0 or (plan.v, plan.accel) != self._last:
-            self._last, self._left = (plan.v, plan.accel), PLAN_REPEATS
-        if self._left <= 0:
-            return False
-        self._left -= 1
-        return True
+        return super().show(None if plan is None else (plan.v, plan.accel))
 
 
 @dataclass(frozen=True)

@@ -210,8 +210,8 @@ def _run_experiments(
     # experiment 2: braking, every follower, the EKF twice (tuned; best on the test scenarios)
     n_braking = trials or (2 if quick else 10)
     ekfs = {"ekf": ekf, "ekf_best": ekf_best}
-    followers = len(fm.braking_variants(fm.BRAKING_LEVELS[0])) - 1 + len(set(ekfs.values()))  # EKFs apart
-    n_runs = n_braking * len(fm.BRAKING_LEVELS) * followers
+    kinds = len(fm.braking_variants(fm.BRAKING_LEVELS[0])) - 1 + len(set(ekfs.values()))  # EKFs apart
+    n_runs = n_braking * len(fm.BRAKING_LEVELS) * kinds
     braking = fm.braking_sweep(
         ekfs, trials=n_braking, workers=workers, progress=stage("braking", n_runs), store=store
     )
