@@ -161,3 +161,12 @@ def test_a_column_passes_a_planned_stop_down_to_its_last_robot() -> None:
     # every robot starts braking with the leader, not a link's delay per robot later
     assert max(planned) <= 0.03
     assert planned[-1] < 0.5 * unannounced[-1] and unannounced[-1] > 0.05
+
+
+def test_the_same_plan_seen_again_keeps_its_start_and_the_speed_before_it() -> None:
+    link = PlanLink(link_latency=0.1, leader_accel=0.5)
+    link.heard(10.0, Plan(0.0, -1, 1.0), v_now=0.3)  # due at 10.9 s
+    link.heard(10.6, Plan(0.0, -1, 0.42), v_now=0.1)  # its own cap lowered what it feeds forward
+    assert link.speed_cap(10.9 + 0.2) == pytest.approx(0.3 - 0.5 * 0.2)  # from 0.3, due at 10.9
+    link.heard(10.75, Plan(0.0, -1, 0.3), v_now=0.3)  # a later frame that says "due at 10.95 s"
+    assert link.speed_cap(10.9) == pytest.approx(0.3)  # still due at 10.9: never later

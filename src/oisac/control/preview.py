@@ -111,10 +111,17 @@ class PlanLink:
 
     def heard(self, stamp: float, plan: Plan, v_now: float) -> None:
         """Take in a plan from a frame exposed at ``stamp`` (s); ``v_now``: the leader's speed as received."""
+        start = stamp - self.link_latency + plan.lead
+        old = self._heard
+        if old is not None and (old.plan.v, old.plan.accel) == (plan.v, plan.accel):
+            # the same change seen again: it starts no later than first thought, from the speed
+            # the leader had then (the follower's own cap may have lowered ``v_now`` meanwhile)
+            self._heard = _Heard(min(start, old.start), old.plan, old.v_from)
+            return
         if plan.accel >= 0 or not (math.isfinite(v_now) and v_now > plan.v):
             self._heard = None  # a speed-up, or nothing to slow down from: nothing to act on
             return
-        self._heard = _Heard(stamp - self.link_latency + plan.lead, plan, v_now)
+        self._heard = _Heard(start, plan, v_now)
 
     def ahead(self, t: float) -> Plan | None:
         """The planned slow-down still to come at time ``t`` (s), as this follower would pass it on.
