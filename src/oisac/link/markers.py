@@ -156,13 +156,12 @@ def _binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> n
     a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
     cleared as there.
     """
-    g = gray.astype(np.float32)
     size = (block, block)
-    mean = cv2.boxFilter(g, -1, size, borderType=cv2.BORDER_REPLICATE)
-    square = cv2.boxFilter(cv2.multiply(g, g), -1, size, borderType=cv2.BORDER_REPLICATE)
+    mean = cv2.boxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
+    square = cv2.sqrBoxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
     std = cv2.sqrt(cv2.max(cv2.subtract(square, cv2.multiply(mean, mean)), 0.0))
-    margin = cv2.max(cv2.multiply(std, p.low_contrast_std), p.low_contrast_floor)
-    binary = np.where(cv2.subtract(g, mean) > margin, np.uint8(255), np.uint8(0))
+    threshold = cv2.add(mean, cv2.max(cv2.multiply(std, p.low_contrast_std), p.low_contrast_floor))
+    binary = cv2.compare(gray.astype(np.float32), threshold, cv2.CMP_GT)
     clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
     cv2.bitwise_or(binary, clipped, dst=binary)
     _clear_speckle(binary, p.speckle_window, p.speckle_density)

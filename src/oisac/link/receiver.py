@@ -365,7 +365,7 @@ class Receiver:
         standard = sum(not low for _, low in passes)
         seen_clutter = False
         for n, (block, low) in enumerate(passes):
-            if not more() or (low and seen_clutter):
+            if not more() or (low and (seen_clutter or state.decoded)):  # (not in an audit)
                 return
             t = time.perf_counter()
             rotation = standard * self._frame + n  # each pass and frame gathers elsewhere
