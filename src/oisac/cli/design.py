@@ -21,6 +21,7 @@ from oisac.files import write_text_atomic
 
 if TYPE_CHECKING:
     from oisac.experiments.design import DesignParams
+    from oisac.experiments.design_search import DesignResult
 
 __all__ = ["LAYOUT_FILE", "REPORT_FILE", "RESULTS_FILE", "design"]
 
@@ -35,6 +36,34 @@ def _cpu_s() -> float:
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _write(result: DesignResult, out_dir: Path, where: str, timing: str, out: TextIO) -> None:
+    """Write the best layout, the report and the results into ``out_dir``; print a summary.
+
+    Raises:
+        OisacError: A file cannot be written.
+    """
+    from oisac.experiments.design_report import design_json, format_report
+    from oisac.link.layout_file import save_layout
+
+    best = result.findings[result.best]
+    title = f"oisac design --screen {result.panel} ({where}), seed {result.seed}"
+    try:
+        save_layout(best.layout, out_dir / LAYOUT_FILE, title)
+        write_text_atomic(out_dir / REPORT_FILE, format_report(result, where, timing))
+        write_text_atomic(out_dir / RESULTS_FILE, json.dumps(design_json(result), indent=1))
+    except OSError as err:
+        raise OisacError(f"cannot write into {out_dir}: {err.strerror or err}") from None
+    grid = result.grid
+    ours, theirs = best.range_m(grid, True), result.default.range_m(grid, True)
+    print(
+        f"best layout {best.layout.layout_id} ({best.candidate.name}): range {ours:.2f} m; "
+        f"today's default {theirs:.2f} m on the same frames",
+        file=out,
+    )
+    print(f"wrote {out_dir / LAYOUT_FILE}, {out_dir / REPORT_FILE}, {out_dir / RESULTS_FILE}", file=out)
+    print(timing, file=out)
 
 
 def design(
@@ -80,10 +109,8 @@ def design(
     """
     out = out or sys.stdout
     from oisac.experiments.design import DesignParams, parse_screen
-    from oisac.experiments.design_report import design_json, format_report
     from oisac.experiments.design_search import run_design
     from oisac.experiments.sweep import STORE_DIR, ResultStore, Sweep
-    from oisac.link.layout_file import save_layout
     from oisac.sensing.camera import load_camera_info
 
     panel = parse_screen(screen)
@@ -124,23 +151,5 @@ def design(
         f"{store.loaded} tasks resumed); load average {load0:.1f} at the start, "
         f"{os.getloadavg()[0]:.1f} at the end, {os.cpu_count()} cores."
     )
-    best = result.findings[result.best]
-    where = "the default camera" if camera is None else str(camera)
-    try:
-        save_layout(
-            best.layout, out_dir / LAYOUT_FILE, f"oisac design --screen {panel} ({where}), seed {seed}"
-        )
-        write_text_atomic(out_dir / REPORT_FILE, format_report(result, where, timing))
-        write_text_atomic(out_dir / RESULTS_FILE, json.dumps(design_json(result), indent=1))
-    except OSError as err:
-        raise OisacError(f"cannot write into {out_dir}: {err.strerror or err}") from None
-    grid = result.grid
-    ours, theirs = best.range_m(grid, True), result.default.range_m(grid, True)
-    print(
-        f"best layout {best.layout.layout_id} ({best.candidate.name}): range {ours:.2f} m; "
-        f"today's default {theirs:.2f} m on the same frames",
-        file=out,
-    )
-    print(f"wrote {out_dir / LAYOUT_FILE}, {out_dir / REPORT_FILE}, {out_dir / RESULTS_FILE}", file=out)
-    print(timing, file=out)
+    _write(result, out_dir, "the default camera" if camera is None else str(camera), timing, out)
     return 0
