@@ -11,11 +11,12 @@ import os
 import resource
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from oisac.cli.checks import MAX_SEED, check_int, output_dir, regular_file
+from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, regular_file
 from oisac.errors import OisacError
 from oisac.files import write_text_atomic
 
@@ -132,19 +133,29 @@ def design(
     output_dir(out_dir)
     store = ResultStore(out_dir / STORE_DIR / "design", resume=resume)
     load0, wall0, cpu0 = os.getloadavg()[0], time.monotonic(), _cpu_s()
+    bars: list[LazyBar] = []
+
+    def round_bar(name: str, total: int) -> Callable[[], object]:
+        for old in bars:
+            old.close()
+        bars[:] = [LazyBar(total=total, desc=f"design {name}", unit="task")]
+        return bars[0].update
+
     try:
         with engine:
             print(engine.describe(), file=sys.stderr)
-            result = run_design(
-                panel, intrinsics, chosen, seed, engine, store, lambda line: print(line, file=sys.stderr)
-            )
+            result = run_design(panel, intrinsics, chosen, seed, engine, store, round_bar)
     except KeyboardInterrupt:
+        for bar in bars:
+            bar.close()
         print(
             f"interrupted; {len(store)} finished tasks kept in {store.directory} "
             "(--resume goes on from there)",
             file=sys.stderr,
         )
         return 130
+    for bar in bars:
+        bar.close()
     wall, cpu = time.monotonic() - wall0, _cpu_s() - cpu0
     timing = (
         f"Run: {wall:.0f} s wall, {cpu:.0f} s CPU ({engine.kind}, {engine.workers} worker(s), "

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from oisac.core.camera import CameraIntrinsics
 from oisac.experiments.design import (
@@ -35,7 +36,11 @@ from oisac.experiments.design import (
 from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.link.layout import ScreenLayout
 
-__all__ = ["Bisection", "DesignResult", "Finding", "run_design"]
+__all__ = ["Bisection", "DesignResult", "Finding", "Progress", "run_design"]
+
+#: A round's progress: called with the round's name and its task count, it returns what is
+#: called as each task finishes.
+Progress = Callable[[str, int], Callable[[], object]]
 
 
 @dataclass
@@ -209,13 +214,18 @@ def _round_tasks(
     return tasks, members
 
 
+def _per_task(tick: Callable[[], object]) -> Callable[[int, Any], object]:
+    """The sweep engine's ``on_result`` that calls ``tick`` once a task."""
+    return lambda _index, _value: tick()
+
+
 def _run_stage(
     findings: Sequence[Finding],
     stage: _Stage,
     context: tuple[CameraIntrinsics, tuple[float, ...], DesignParams, int],
     engine: Sweep,
     store: ResultStore | None,
-    progress: Callable[[str], object] | None,
+    progress: Progress | None,
 ) -> tuple[int, int]:
     """Run one stage's bisections to the end, one sweep a round; returns (tasks, frames)."""
     n_tasks = n_frames = rounds = 0
@@ -225,10 +235,11 @@ def _run_stage(
             return n_tasks, n_frames
         tasks, members = _round_tasks(runs, stage, context)
         rounds += 1
+        tick = None
         if progress is not None:
             name = "final" if stage.final else "screening"
-            progress(f"design: {name} round {rounds}: {len(runs)} open, {len(tasks)} tasks")
-        results = engine.run(tasks, store)
+            tick = progress(f"{name} round {rounds} ({len(runs)} open)", len(tasks))
+        results = engine.run(tasks, store, None if tick is None else _per_task(tick))
         for (i, chunk), counts in zip(members, results, strict=True):
             for run, mine in zip(chunk, counts, strict=True):
                 run.record(i, mine)
@@ -243,7 +254,7 @@ def run_design(
     seed: int = 1,
     workers: int | Sweep = 1,
     store: ResultStore | None = None,
-    progress: Callable[[str], object] | None = None,
+    progress: Progress | None = None,
 ) -> DesignResult:
     """Search the layout space for the longest range at <= ``max_loss`` packet loss.
 
@@ -254,7 +265,8 @@ def run_design(
         seed: The sweep's seed; every frame is drawn from it and its point.
         workers: Local worker processes, or a running sweep engine (results do not depend on it).
         store: Where each finished task is kept (and looked for first, when resuming).
-        progress: Called with a line of text at the start of every round.
+        progress: Called at the start of every round with its name and its number of tasks;
+            what it returns is called as each of them finishes.
 
     Returns:
         The search's findings and the best finalist.
