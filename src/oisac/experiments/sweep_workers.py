@@ -22,7 +22,15 @@ __all__ = [
 
 
 def call_task(fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
-    """What a worker runs for a task (its keyword arguments kept apart from ``Client.submit``'s)."""
+    """What a worker runs for a task (its keyword arguments kept apart from ``Client.submit``'s).
+
+    OpenCV runs on one thread in a worker: the engine runs one task per worker thread, and on
+    the simulator's small images OpenCV's own threads cost CPU time without saving any (one
+    braking run here: 1.02 s of CPU on one thread, 1.40 s on two, same results).
+    """
+    import cv2
+
+    cv2.setNumThreads(1)
     return fn(*args, **kwargs)
 
 
