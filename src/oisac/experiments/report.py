@@ -38,8 +38,8 @@ Progress = Callable[[str, int, int], None]  # stage, done, total
 
 
 #: The main job's stages with progress, in order, and their wall time (s) in the run measured for
-#: the README (2-core Intel Xeon, idle): the overall ETA weighs them so.
-STAGE_SECONDS = {"formation runs": 66.0, "braking": 118.0, "faults": 29.0, "link tables": 71.0}
+#: the README (2-core AMD EPYC, quiet, 2026-12-20): the overall ETA weighs them so.
+STAGE_SECONDS = {"formation runs": 49.0, "braking": 193.0, "faults": 30.0, "link tables": 81.0}
 #: Seconds of one scenario trial of every follower (``--trials``), in the same run's terms.
 TRIAL_SECONDS = 45.0
 
