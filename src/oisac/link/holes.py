@@ -18,21 +18,30 @@ import numpy as np
 
 from oisac.link.params import DetectorParams
 
-__all__ = ["hole_nests", "signed_areas"]
+__all__ = ["hole_nests", "polygons", "signed_areas"]
+
+
+def polygons(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """All vertices of non-empty ``contours`` as closed polygons: ``(x, y, next, starts)``.
+
+    ``x``, ``y``: every vertex, contour after contour; ``next``: the index of each vertex's
+    successor (each contour closes on its first point); ``starts``: where each contour begins,
+    for ``np.add.reduceat``.
+    """
+    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
+    starts = np.zeros(len(contours), dtype=np.intp)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    nxt = np.arange(1, len(pts) + 1)
+    nxt[starts + lengths - 1] = starts
+    return pts[:, 0], pts[:, 1], nxt, starts
 
 
 def signed_areas(contours: Sequence[np.ndarray], index: np.ndarray) -> np.ndarray:
     """(N,) oriented polygon areas of ``contours[index]`` (positive for hole borders)."""
     if index.size == 0:
         return np.zeros(0)
-    chosen = [contours[i] for i in index.tolist()]
-    lengths = np.fromiter(map(len, chosen), dtype=np.intp, count=len(chosen))
-    pts = np.concatenate(chosen).reshape(-1, 2).astype(np.float64)
-    starts = np.zeros(len(chosen), dtype=np.intp)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    nxt = np.arange(1, len(pts) + 1)
-    nxt[starts + lengths - 1] = starts  # each contour closes on its first point
-    x, y = pts[:, 0], pts[:, 1]
+    x, y, nxt, starts = polygons([contours[i] for i in index.tolist()])
     return np.asarray(0.5 * np.add.reduceat(x * y[nxt] - x[nxt] * y, starts), dtype=np.float64)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quads
 from oisac.link.edges import pair_kinds
-from oisac.link.holes import hole_nests
+from oisac.link.holes import hole_nests, polygons
 from oisac.link.layout import ScreenLayout
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
@@ -354,13 +354,7 @@ def _clear_speckle(
 
 def _centroids(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) centroids of the polygons (as ``cv2.moments``), and (N,) whether each has an area."""
-    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
-    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
-    starts = np.zeros(len(contours), dtype=np.intp)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    nxt = np.arange(1, len(pts) + 1)
-    nxt[starts + lengths - 1] = starts  # each contour closes on its first point
-    x, y = pts[:, 0], pts[:, 1]
+    x, y, nxt, starts = polygons(contours)
     xn, yn = x[nxt], y[nxt]
     cross = x * yn - xn * y
     a = np.add.reduceat(cross, starts)  # twice the signed area
@@ -373,13 +367,7 @@ def _centroids(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 def _contour_areas(contours: Sequence[np.ndarray]) -> np.ndarray:
     """Polygon areas of all contours (what ``cv2.contourArea`` gives), by the shoelace formula."""
-    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
-    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
-    starts = np.zeros(len(contours), dtype=np.intp)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    nxt = np.arange(1, len(pts) + 1)
-    nxt[starts + lengths - 1] = starts  # each contour closes on its first point
-    x, y = pts[:, 0], pts[:, 1]
+    x, y, nxt, starts = polygons(contours)
     return np.asarray(0.5 * np.abs(np.add.reduceat(x * y[nxt] - x[nxt] * y, starts)), dtype=np.float64)
 
 
