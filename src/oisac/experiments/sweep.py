@@ -241,7 +241,9 @@ class Sweep:
                 processes=True,
                 host="127.0.0.1",
                 dashboard_address="127.0.0.1:0",  # a free port (its HTTP server runs in any case)
-                silence_logs=logging.ERROR,
+                # a worker whose heartbeat meets the scheduler shutting down (Ctrl-C) logs an
+                # ERROR with a traceback; a task's own failure reaches the client as its exception
+                silence_logs=logging.CRITICAL,
             )
         self._client = Client(self._cluster, set_as_default=False)  # type: ignore[no-untyped-call]
 
