@@ -40,7 +40,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 
 from oisac.control.column import RELAY_EVERY, RelaySchedule
-from oisac.control.preview import PLAN_HORIZON, PlanSchedule
+from oisac.control.preview import PLAN_HORIZON, PlanSchedule, next_plan
 from oisac.errors import OisacError
 from oisac.link.packet import RELAY_AGE_MAX, SEQ_MODULUS, Mode, Packet, Plan, Relay, VelocityLimits
 from oisac.link.transmitter import FrameRenderer
@@ -120,13 +120,11 @@ class LeaderScreenNode:
         if self._plan is None:
             return None
         received, v, lead = self._plan
-        left = lead - (t - received)
-        if left < 0:
+        start = received + lead
+        if start < t:
             self._plan = None  # due: the leader's own velocity shows it now
             return None
-        if left > PLAN_HORIZON or abs(v - v_now) <= 1e-6:
-            return None
-        return Plan(v, 1 if v > v_now else -1, left)
+        return next_plan(t, v_now, [(start, v)], PLAN_HORIZON)
 
     def _accel_state(self, t: float, v: float, omega: float) -> tuple[int, int]:
         """-1/0/+1 per axis: is the leader changing its velocity at a good part of its limit?"""
