@@ -32,28 +32,20 @@ from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose, screen_points_camera, viewing_angle
 from oisac.sim.backgrounds import BackgroundBank
 from oisac.sim.camera_effects import CameraEffects, CameraFrame
-from oisac.sim.raster import (
-    Z_NEAR,
-    blend,
-    clip_near,
-    downscale,
-    fixed_point,
-    gaussian_1d,
-    line_kernel,
-    translation,
-)
+from oisac.sim.raster import Z_NEAR, blend, clip_near, downscale, fixed_point, translation
+from oisac.sim.sensor import Box, Flat, Sensor
 
 __all__ = ["CameraEffects", "CameraFrame", "CameraModel"]
 
 FloatArray = npt.NDArray[np.float64]
 ByteArray = npt.NDArray[np.uint8]
 
-#: Margin of the precomputed noise bank, px (the per-frame slice is shifted by up to this).
-_NOISE_MARGIN = 64
 #: Grid stride used to find the raw pixels that a distorted panel covers, px.
 _GRID = 8
-#: Blur variance the bilinear warp adds to the pixel's own 1-px box, camera px**2.
-_WARP_VARIANCE = 1.0 / 6.0
+#: Grey level of the scene behind the screen when no background is given.
+_MID_GREY = 128
+#: The part of an image a capture drew nothing into.
+_NOTHING: Box = (0, 0, 0, 0)
 
 
 class CameraModel:
@@ -107,18 +99,12 @@ class CameraModel:
             [rng.uniform(0.97, 1.03), 1.0, rng.uniform(0.97, 1.03)], dtype=np.float64
         )
         gains = np.arange(256, dtype=np.float64)[:, None] * self.white_balance[None, :]
-        self._cast_lut = np.clip(np.rint(gains), 0, 255).astype(np.uint8).reshape(1, 256, 3)
-        m = _NOISE_MARGIN
-        # standard normal noise in 1/256 steps (int16 halves the memory traffic of float32)
-        bank = rng.standard_normal((h + m, w + m, 3), dtype=np.float32)
-        self._noise_bank = np.rint(np.clip(bank, -8.0, 8.0) * 256.0).astype(np.int16)
-        self._sigma = np.empty((h, w, 3), dtype=np.int16)
-        self._noise = np.empty((h, w, 3), dtype=np.int16)
-        self._sum = np.empty((h, w, 3), dtype=np.int16)  # image plus noise, before saturation
+        cast = np.zeros((256, 4), dtype=np.uint8)  # B, G, R and a pad byte: one int32 per level
+        cast[:, :3] = np.clip(np.rint(gains), 0, 255)
+        self._cast_bgrx = cast.view(np.int32).ravel()
+        self._sensor = Sensor(rng, w, h)  # draws the noise bank
         self._noisy = np.empty((h, w, 3), dtype=np.uint8)
         self._screen_cache: dict[tuple[object, ...], tuple[np.ndarray, float, float]] = {}
-        self._blur_a = np.empty((h, w, 3), dtype=np.uint8)
-        self._blur_b = np.empty((h, w, 3), dtype=np.uint8)
         lay = self.layout
         self._panel_px = np.array(
             [[0, 0], [lay.width_px, 0], [lay.width_px, lay.height_px], [0, lay.height_px]],
@@ -288,15 +274,16 @@ class CameraModel:
         if not isinstance(eff, CameraEffects):
             raise InputError(f"effects must be CameraEffects or None, got {effects!r}")
         img = self._background(background)
+        flat = background is None and self.backgrounds is None  # mid-grey but for the panel
         theta = viewing_angle(pose, self.mount)
         plane = self._plane(pose)
         hom = self._homography(plane)
         points = self._project(plane, lay.marker_centres_px)
         in_view = self._in_view(plane, theta)
-        self._draw_panel(img, screen, plane, hom, eff, theta, screen_id)
-        img = self._blur(img, eff)
+        box = self._draw_panel(img, screen, plane, hom, eff, theta, screen_id)
+        img, known = self._sensor.blur(img, eff, Flat(_MID_GREY, box) if flat else None)
         # with JPEG the decoder allocates the result, so the noisy image can be a work buffer
-        img = self._add_noise(img, eff, None if eff.jpeg_quality is None else self._noisy)
+        img = self._sensor.add_noise(img, eff, None if eff.jpeg_quality is None else self._noisy, known)
         if eff.jpeg_quality is not None:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, eff.jpeg_quality])
             if not ok:  # pragma: no cover - OpenCV always encodes a valid uint8 image
@@ -318,7 +305,7 @@ class CameraModel:
             return np.array(background, dtype=np.uint8, order="C", copy=True)
         if self.backgrounds is not None:
             return self.backgrounds.sample(self._rng)
-        return np.full((h, w, 3), 128, dtype=np.uint8)
+        return np.full((h, w, 3), _MID_GREY, dtype=np.uint8)
 
     def _draw_panel(
         self,
@@ -329,14 +316,18 @@ class CameraModel:
         eff: CameraEffects,
         theta: float,
         screen_id: Hashable | None = None,
-    ) -> None:
-        """Draw the bezel and the panel (or the panel's back) into ``img`` in place."""
+    ) -> Box:
+        """Draw the bezel and the panel (or the panel's back) into ``img`` in place.
+
+        Returns:
+            The part of ``img`` it changed (empty if none).
+        """
         lay = self.layout
         bx, by = eff.bezel_m / lay.pitch_x_m, eff.bezel_m / lay.pitch_y_m
         bezel_px = self._panel_px + np.array([[-bx, -by], [bx, -by], [bx, by], [-bx, by]])
         bezel3 = clip_near(self._cam(plane, bezel_px))
         if len(bezel3) < 3:
-            return
+            return _NOTHING
         bezel = self._ideal(bezel3)
         cx0, cy0, cx1, cy1 = self._canvas
         x0 = int(max(cx0, math.floor(bezel[:, 0].min())))
@@ -344,7 +335,7 @@ class CameraModel:
         x1 = int(min(cx1, math.ceil(bezel[:, 0].max()) + 1))
         y1 = int(min(cy1, math.ceil(bezel[:, 1].max()) + 1))
         if x1 <= x0 or y1 <= y0:
-            return
+            return _NOTHING
         size = (x1 - x0, y1 - y0)
         origin = np.array([x0, y0], dtype=np.float64)
         bezel_grey = int(round(0.5 * eff.black_level))
@@ -361,8 +352,10 @@ class CameraModel:
                 warped = cv2.warpPerspective(
                     small, h_roi, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                 )
-                # colour cast: linear per-channel gains, so they commute with the resampling
-                panel = cv2.LUT(cv2.cvtColor(warped, cv2.COLOR_GRAY2BGR), self._cast_lut)
+                # colour cast: linear per-channel gains, so they commute with the resampling; one
+                # single-channel look-up of packed B, G, R (five times faster than a 3-channel one)
+                packed = cv2.LUT(warped, self._cast_bgrx).view(np.uint8).reshape(*warped.shape, 4)
+                panel = cv2.cvtColor(packed, cv2.COLOR_BGRA2BGR)
                 mask = np.zeros((size[1], size[0]), dtype=np.uint8)
                 cv2.fillConvexPoly(mask, fixed_point(self._ideal(panel3) - origin), 255, cv2.LINE_8, 4)
                 cv2.copyTo(panel, mask, layer)
@@ -370,13 +363,13 @@ class CameraModel:
         cv2.fillConvexPoly(alpha, fixed_point(bezel - origin), 255, cv2.LINE_AA, 4)
         if self._map is None:
             blend(img[y0:y1, x0:x1], layer, alpha)
-            return
+            return y0, y1, x0, x1
         # lens distortion: pull the ideal layer into the raw pixels that see it
         g = self._grid_ideal
         m = self._grid_margin
         near = (g[..., 0] >= x0 - m) & (g[..., 0] <= x1 + m) & (g[..., 1] >= y0 - m) & (g[..., 1] <= y1 + m)
         if not np.any(near):
-            return
+            return _NOTHING
         raw = self._grid_raw[near]
         w, h = self.intrinsics.width, self.intrinsics.height
         rx0, ry0 = (max(0, int(v) - _GRID) for v in raw.min(axis=0))
@@ -387,6 +380,7 @@ class CameraModel:
         layer_raw = np.asarray(cv2.remap(layer, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         alpha_raw = np.asarray(cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=border), np.uint8)
         blend(img[ry0:ry1, rx0:rx1], layer_raw, alpha_raw)
+        return ry0, ry1, rx0, rx1
 
     def _small_screen(
         self,
@@ -414,63 +408,6 @@ class CameraModel:
                 self._screen_cache.pop(next(iter(self._screen_cache)))
             self._screen_cache[key] = hit
         return hit
-
-    def _blur(self, img: ByteArray, eff: CameraEffects) -> ByteArray:
-        """Defocus (separable Gaussian) and linear motion blur; returns a work buffer or img.
-
-        The bilinear warp already blurs the panel (variance 1/6 px**2 on top of the pixel's own
-        1-px box), so the Gaussian applied here has ``sigma**2 = defocus_sigma_px**2 - 1/6``
-        (none below 0.41 px).
-        """
-        sigma = math.sqrt(max(0.0, eff.defocus_sigma_px**2 - _WARP_VARIANCE))
-        length = eff.motion_blur_px
-        gauss = gaussian_1d(sigma) if sigma >= 0.15 else np.ones(1)
-        line = line_kernel(length, eff.motion_blur_angle) if length >= 0.25 else np.ones((1, 1))
-        if gauss.size == 1 and line.size == 1:
-            return img
-        if line.size == 1:  # defocus only: OpenCV's fixed-point Gaussian is the fastest path
-            cv2.GaussianBlur(img, (gauss.size, gauss.size), sigma, dst=self._blur_a)
-            return self._blur_a
-        if line.shape[0] == 1 or line.shape[1] == 1:
-            # axis-aligned motion: fold it into the separable Gaussian (one pass)
-            kx = np.convolve(gauss, line.ravel()) if line.shape[0] == 1 else gauss
-            ky = np.convolve(gauss, line.ravel()) if line.shape[1] == 1 and line.size > 1 else gauss
-            cv2.sepFilter2D(img, -1, kx, ky, dst=self._blur_a)
-            return self._blur_a
-        src = img
-        if gauss.size > 1:
-            cv2.sepFilter2D(img, -1, gauss, gauss, dst=self._blur_b)
-            src = self._blur_b
-        cv2.filter2D(src, -1, line, dst=self._blur_a)
-        return self._blur_a
-
-    def _add_noise(self, img: ByteArray, eff: CameraEffects, out: ByteArray | None = None) -> ByteArray:
-        """Signal-dependent Gaussian noise from a shifted slice of the precomputed bank.
-
-        Writes into ``out`` if given, else into a new array (never into a work buffer).
-        """
-        if eff.noise_sigma <= 0:
-            if out is None:
-                return np.array(img, copy=True)
-            np.copyto(out, img)
-            return out
-        w, h = self.intrinsics.width, self.intrinsics.height
-        oy, ox = (int(v) for v in self._rng.integers(0, _NOISE_MARGIN + 1, size=2))
-        sign = 1.0 if self._rng.random() < 0.5 else -1.0
-        levels = np.arange(256, dtype=np.float64)
-        # per-level std in 1/16 grey levels; bank * lut / 4096 is the noise in grey levels
-        lut = np.rint(sign * 16.0 * eff.noise_sigma * np.sqrt(0.5 + levels / 256.0))
-        cv2.LUT(img, lut.astype(np.int16), dst=self._sigma)
-        bank = self._noise_bank[oy : oy + h, ox : ox + w]
-        cv2.multiply(bank, self._sigma, dst=self._noise, scale=1.0 / 4096.0)
-        # img + noise saturated to [0, 255]: the values of cv2.add(..., dtype=CV_8U), whose mixed
-        # uint8 + int16 path costs two to three times more than this
-        np.add(img, self._noise, out=self._sum)
-        np.clip(self._sum, 0, 255, out=self._sum)
-        if out is None:
-            return self._sum.astype(np.uint8)
-        np.copyto(out, self._sum, casting="unsafe")
-        return out
 
 
 def _describe(value: object) -> str:

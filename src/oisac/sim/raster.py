@@ -81,9 +81,21 @@ def line_kernel(length: float, angle: float) -> FloatArray:
 
 
 def blend(dst: ByteArray, src: ByteArray, alpha: ByteArray) -> None:
-    """``dst = src * a + dst * (1 - a)`` in place, with ``a = alpha / 255``."""
-    a = alpha.astype(np.float32) * np.float32(1.0 / 255.0)
-    dst[...] = cv2.blendLinear(src, dst, a, 1.0 - a)
+    """``dst = src * a + dst * (1 - a)`` in place, with ``a = alpha / 255``.
+
+    The values of ``cv2.blendLinear`` with float32 weights ``a`` and ``1 - a``, which gives
+    ``src`` where ``alpha`` is 255 and ``dst`` where it is 0 (every grey level, checked
+    exhaustively) and computes each pixel on its own: so it runs only on the partly covered
+    pixels (a polygon's anti-aliased edge), the covered ones are copied.
+    """
+    edge = cv2.findNonZero(cv2.inRange(alpha, 1, 254))
+    if edge is not None:
+        xs, ys = np.asarray(edge, dtype=np.intp).reshape(-1, 2).T
+        a = alpha[ys, xs].astype(np.float32)[:, None] * np.float32(1.0 / 255.0)
+        mixed = cv2.blendLinear(src[ys, xs][:, None], dst[ys, xs][:, None], a, 1.0 - a)
+    cv2.copyTo(src, cv2.inRange(alpha, 255, 255), dst)
+    if edge is not None:
+        dst[ys, xs] = mixed.reshape(len(xs), *dst.shape[2:])
 
 
 def fixed_point(pts: FloatArray) -> npt.NDArray[np.int32]:
