@@ -32,7 +32,7 @@ from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose, screen_points_camera, viewing_angle
 from oisac.sim.backgrounds import BackgroundBank
 from oisac.sim.camera_effects import CameraEffects, CameraFrame
-from oisac.sim.raster import Z_NEAR, blend, clip_near, downscale, fixed_point, translation
+from oisac.sim.raster import Z_NEAR, ScreenScaler, blend, clip_near, downscale, fixed_point, translation
 from oisac.sim.sensor import Box, Flat, Sensor
 
 __all__ = ["CameraEffects", "CameraFrame", "CameraModel"]
@@ -61,6 +61,9 @@ class CameraModel:
         layout: Screen layout (SPEC default).
         mount: Mounting geometry (SPEC default).
         backgrounds: Bank of background images of the camera's size; None gives mid-grey.
+        varying: ``(x0, y0, x1, y1)`` screen px, or None: every screen captured with a
+            ``screen_id`` is the same outside this box (a renderer's static frame with the data
+            drawn into it), so their downscaled copies share the rest (the same values, faster).
 
     Raises:
         InputError: An argument has the wrong type, or the bank's size is not the image size.
@@ -73,6 +76,7 @@ class CameraModel:
         layout: ScreenLayout | None = None,
         mount: Mount | None = None,
         backgrounds: BackgroundBank | None = None,
+        varying: tuple[int, int, int, int] | None = None,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -105,6 +109,10 @@ class CameraModel:
         self._sensor = Sensor(rng, w, h)  # draws the noise bank
         self._noisy = np.empty((h, w, 3), dtype=np.uint8)
         self._screen_cache: dict[tuple[object, ...], tuple[np.ndarray, float, float]] = {}
+        if varying is not None:
+            x0, y0, x1, y1 = (int(v) for v in varying)
+            varying = (x0, y0, x1, y1)
+        self._scaler = ScreenScaler(varying)
         lay = self.layout
         self._panel_px = np.array(
             [[0, 0], [lay.width_px, 0], [lay.width_px, lay.height_px], [0, lay.height_px]],
@@ -403,7 +411,7 @@ class CameraModel:
         hit = self._screen_cache.get(key)
         if hit is None:
             response = np.clip(np.rint(eff.response(qt)), 0, 255).astype(np.uint8)
-            hit = downscale(screen, qx, qy, response)
+            hit = self._scaler(screen, qx, qy, response)
             if len(self._screen_cache) >= 4:
                 self._screen_cache.pop(next(iter(self._screen_cache)))
             self._screen_cache[key] = hit

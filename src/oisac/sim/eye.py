@@ -121,12 +121,14 @@ class Eye:
         calib = trial.calibration
         self.mount = calib.mount(Mount())
         self.yaw = calib.yaw
+        x0, y0, x1, y1 = self.renderer.layout.data_rect_px  # where the renderer's frames differ
         self.camera = TiltedCamera(
             rng,
             pitch=calib.pitch,
             intrinsics=calib.intrinsics(CameraIntrinsics.default()),
             layout=self.renderer.layout,
             mount=self.mount,
+            varying=(math.floor(x0), math.floor(y0), math.ceil(x1), math.ceil(y1)),
         )
         self.receiver = Receiver(self.renderer.layout, mode=mode, key=key)
         self.shake = Shake(scenario.camera.shake, rng)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "LEVELS_KEPT",
     "Z_NEAR",
+    "ScreenScaler",
     "blend",
     "clip_near",
     "downscale",
@@ -24,6 +27,8 @@ ByteArray = npt.NDArray[np.uint8]
 
 #: Screen points closer than this to the camera plane are clipped away, metres.
 Z_NEAR = 0.01
+#: Halved screens a :class:`ScreenScaler` keeps (one per plan and display response).
+LEVELS_KEPT = 4
 
 
 def translation(dx: float, dy: float) -> FloatArray:
@@ -125,19 +130,93 @@ def downscale(
         The image in camera grey levels, and its x and y scale factors relative to
         ``screen`` (corner convention).
     """
-    full_h, full_w = screen.shape
-    img, h, w = screen, full_h, full_w
+    return ScreenScaler()(screen, target_x, target_y, response)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How :func:`downscale` takes a screen to its target size.
+
+    Attributes:
+        halvings: Exact 2x2 averages first.
+        mapped_at: Before which of them the response LUT is applied (``halvings``: after all).
+        target: The size ``(w, h)`` of the general area resize after them (None: none).
+    """
+
+    halvings: int
+    mapped_at: int
+    target: tuple[int, int] | None
+
+
+def _plan(shape: tuple[int, ...], target_x: float, target_y: float) -> _Plan:
+    full_h, full_w = shape[:2]
     tw = max(2, min(full_w, round(target_x * full_w)))
     th = max(2, min(full_h, round(target_y * full_h)))
-    mapped = False
+    w, h, n, mapped_at = full_w, full_h, 0, -1
     while w % 2 == 0 and h % 2 == 0 and w // 2 >= tw and h // 2 >= th:
-        if not mapped and w <= 4 * tw and h <= 4 * th:
-            img, mapped = cv2.LUT(img, response), True
-        w, h = w // 2, h // 2
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    if not mapped:
-        img = cv2.LUT(img, response)
-    if (tw, th) != (w, h):
-        w, h = min(w, tw), min(h, th)
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    return img, w / full_w, h / full_h
+        if mapped_at < 0 and w <= 4 * tw and h <= 4 * th:
+            mapped_at = n
+        w, h, n = w // 2, h // 2, n + 1
+    target = None if (tw, th) == (w, h) else (min(w, tw), min(h, th))
+    return _Plan(n, n if mapped_at < 0 else mapped_at, target)
+
+
+def _halve(img: np.ndarray, plan: _Plan, response: ByteArray) -> np.ndarray:
+    """The plan's LUT and halvings (each output pixel from its own 2**n x 2**n block only)."""
+    for level in range(plan.halvings):
+        if level == plan.mapped_at:
+            img = cv2.LUT(img, response)
+        h, w = img.shape[:2]
+        img = cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    return cv2.LUT(img, response) if plan.mapped_at == plan.halvings else img
+
+
+class ScreenScaler:
+    """:func:`downscale`, reusing what screens that differ only inside a box have in common.
+
+    Args:
+        varying: ``(x0, y0, x1, y1)`` screen px, or None: every screen this scaler is given is
+            the same outside the box (a renderer's static frame with its data drawn into it).
+            The exact halvings of the last screen are then kept per plan and response, and a
+            screen's halvings recomputed only over the box (each output pixel averages its own
+            block of screen pixels, so the values are those of the whole screen's halvings).
+    """
+
+    def __init__(self, varying: tuple[int, int, int, int] | None = None) -> None:
+        self.varying = varying
+        self._levels: dict[tuple[_Plan, bytes], np.ndarray] = {}
+
+    def __call__(
+        self, screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
+    ) -> tuple[np.ndarray, float, float]:
+        """:func:`downscale` of ``screen``."""
+        full_h, full_w = screen.shape
+        plan = _plan(screen.shape, target_x, target_y)
+        img = self._halvings(screen, plan, response)
+        if plan.target is not None:
+            img = cv2.resize(img, plan.target, interpolation=cv2.INTER_AREA)
+        elif self.varying is not None:
+            img = img.copy()  # the kept halvings change with the next screen
+        h, w = img.shape[:2]
+        return img, w / full_w, h / full_h
+
+    def _halvings(self, screen: np.ndarray, plan: _Plan, response: ByteArray) -> np.ndarray:
+        if self.varying is None:
+            return _halve(screen, plan, response)
+        key = (plan, response.tobytes())
+        level = self._levels.get(key)
+        if level is None:
+            level = _halve(screen, plan, response)
+            if len(self._levels) >= LEVELS_KEPT:
+                self._levels.pop(next(iter(self._levels)))
+            self._levels[key] = level
+            return level
+        block = 1 << plan.halvings
+        full_h, full_w = screen.shape
+        x0, y0, x1, y1 = self.varying
+        x0, y0 = max(0, x0 // block * block), max(0, y0 // block * block)
+        x1, y1 = min(full_w, -(-x1 // block) * block), min(full_h, -(-y1 // block) * block)
+        if x1 > x0 and y1 > y0:
+            part = _halve(screen[y0:y1, x0:x1], plan, response)
+            level[y0 // block : y1 // block, x0 // block : x1 // block] = part
+        return level
