@@ -18,6 +18,7 @@ import pytest
 
 from oisac.errors import InputError
 from oisac.link.codec import encode_default
+from oisac.link.low_turns import LowContrastTurns
 from oisac.link.markers import find_candidates
 from oisac.link.packet import Packet, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
@@ -125,7 +126,45 @@ def test_a_dim_screen_whose_packet_fails_is_not_reported():
     )
     shot = cam.capture(screen, pose, effects, background=_blinds())
     rx = Receiver()
-    for _ in range(2):
+    tried = 0
+    for _ in range(2 * len(DEFAULT_PARAMS.low_contrast_fractions)):  # every pass's turn twice
         r = rx.receive(shot.image)
         assert r.packet is None and r.points is None and r.status == "no_markers"
-        assert r.counters.get("decoded", 0) >= 1  # it was found, and its packet tried
+        tried += r.counters.get("decoded", 0)
+    assert tried >= 2  # it was found, and its packet tried
+
+
+def test_the_low_contrast_passes_take_turns_and_all_run_while_the_link_is_in_low_contrast():
+    turns = LowContrastTurns(DetectorParams(low_contrast_fractions=(80, 40, 20), low_contrast_hold=3))
+    assert [turns.due(k) for k in (1, 2, 3, 4)] == [(80,), (40,), (20,), (80,)]
+    turns.decoded(5)
+    assert [turns.due(k) for k in (6, 7, 8)] == [(80, 40, 20)] * 3
+    assert turns.due(9) == (20,)  # the turns go on as if never held: image 9 is the third's
+    two = LowContrastTurns(DetectorParams(low_contrast_fractions=(80, 40, 20), low_contrast_per_image=2))
+    assert [two.due(k) for k in (1, 2)] == [(80, 40), (20, 80)]
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_per_image=0)
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_majority=4)
+
+
+def test_an_image_with_no_screen_costs_one_low_contrast_pass():
+    # nothing decodes, so every image is a cold search: two standard passes and one low one
+    rx = Receiver()
+    for _ in range(4):
+        r = rx.receive(_blinds())
+        assert r.packet is None and r.counters["low_passes"] == 1
+
+
+def test_a_dim_screen_that_needs_the_large_window_is_found_on_its_turn():
+    # near and blurred: only the large window's low-contrast pass finds it, on the second image
+    shot = _shot(0.4, 30.0, 15.0, 45.0, 3.0, 0)
+    rx = Receiver()
+    first = rx.receive(shot.image)
+    assert first.packet is None and first.counters["low_passes"] == 1
+    second = rx.receive(shot.image)
+    assert second.packet is not None and np.array_equal(_bits(second.packet), _bits(PACKET))
+    assert second.points is not None and np.abs(second.points - shot.points).max() < MAX_POINT_ERROR_PX
+    # the link is in low contrast now: a cold search runs every low-contrast pass
+    rx.reset()
+    assert rx.receive(_blinds()).counters["low_passes"] == len(DEFAULT_PARAMS.low_contrast_fractions)

@@ -154,7 +154,8 @@ def _binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> n
     window, a TN panel off-axis, a blurred ring) keeps its rings, where the fixed offset of
     :func:`_binarise` blanks them, while a window of high contrast (a bright background beside
     a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
-    cleared as there.
+    cleared as there; then a majority filter (``p.low_contrast_majority``) removes the blobs of
+    a pixel or two that the noise of flat areas leaves at so small a margin.
     """
     size = (block, block)
     mean = cv2.boxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
@@ -165,6 +166,8 @@ def _binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> n
     clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
     cv2.bitwise_or(binary, clipped, dst=binary)
     _clear_speckle(binary, p.speckle_window, p.speckle_density)
+    if p.low_contrast_majority:
+        binary = cv2.medianBlur(binary, p.low_contrast_majority)
     return np.asarray(binary)
 
 

@@ -48,13 +48,36 @@ class DetectorParams:
     as speckle)."""
     low_contrast_std: float = 0.3
     """Low-contrast passes: the margin above the window's mean, in its standard deviations."""
-    low_contrast_fractions: tuple[int, ...] = (20, 40, 80)
+    low_contrast_fractions: tuple[int, ...] = (80, 20)
     """Cold search, when the passes above found no screen whose packet decodes: one
     low-contrast pass per entry, the threshold window the image width over it (at least
-    ``min_block_far``). Not in clutter (a pass over ``max_candidates``): look-alikes do not
-    hide in low contrast, and the work stays that of the two passes above. The tracking window
-    has one too, at its own window. Default mode only: the paper mode's packet has no check
-    (a majority vote of repeated bits), so every screen they add could give a wrong packet."""
+    ``min_block_far``), ``low_contrast_per_image`` of them per image, in turn. Not in clutter
+    (a pass over ``max_candidates``): look-alikes do not hide in low contrast, and the work
+    stays that of the two passes above. The tracking window has one too, at its own window.
+    Default mode only: the paper mode's packet has no check (a majority vote of repeated
+    bits), so every screen they add could give a wrong packet. The small window goes first: it
+    finds dim screens from 0.8 m on, the large one near ones. A third, 40, found one more frame
+    in 1,400 wild-camera frames (seed 2, 0.5 to 1.5 m, 0 to 50 degrees)."""
+    low_contrast_per_image: int = 1
+    """Low-contrast passes per image, at most: the entries of ``low_contrast_fractions`` take
+    turns from image to image. A low-contrast pass traces the noise of flat areas too (2,000
+    to 10,000 contours in a room's frame, against a few hundred in a normal pass) and costs
+    3 to 18 ms: all three on every image in which no screen decoded made such an image cost
+    5 to 12 times the median frame, a follower that lost sight of its leader a whole core at
+    30 frames a second. A screen that needs one is found within as many images as there are
+    entries and then tracked in its window, whose own low-contrast pass runs every image."""
+    low_contrast_hold: int = 30
+    """For this many images after a screen found in low contrast gave the packet (1 s at 30
+    frames a second), every entry of ``low_contrast_fractions`` runs on each image: while the
+    link is in low contrast (a dim room, a steep view), a screen lost from its window is found
+    again on the next image."""
+    low_contrast_majority: int = 3
+    """Low-contrast passes: side of the majority (median) filter on the binary image, pixels
+    (odd; 0 for none). At a margin of a grey level, the noise of flat areas leaves blobs of a
+    pixel or two that speckle clearing misses where they are sparse: in the fuzz campaign's
+    frames with no screen, a median of 4,400 contours a pass (1,600 with the filter). Rings a
+    module wide stay; on 1,400 wild-camera frames (seed 2, 0.5 to 1.5 m and 0 to 50 degrees)
+    the filter lost 3 frames and gained 3."""
     low_contrast_edge: float = 6.0
     """Low-contrast passes: least white-black spread of a short edge's template and of the
     stripe samples, grey levels (``template_contrast`` and ``stripe_contrast`` elsewhere)."""
@@ -197,10 +220,17 @@ class DetectorParams:
             "max_keyed_decodes",
             "max_decodes",
             "audit_every",
+            "low_contrast_per_image",
+            "low_contrast_hold",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"DetectorParams.{name} must be a positive integer, got {value!r}")
+        m = self.low_contrast_majority
+        if isinstance(m, bool) or not isinstance(m, int) or m < 0 or (m and (m < 3 or m % 2 == 0)):
+            raise InputError(
+                f"DetectorParams.low_contrast_majority must be 0 or an odd integer >= 3, got {m!r}"
+            )
         for f in self.low_contrast_fractions:
             if isinstance(f, bool) or not isinstance(f, int) or f < 1:
                 raise InputError(

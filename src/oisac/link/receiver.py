@@ -32,6 +32,7 @@ from oisac.link.copies import CopyDecoder
 from oisac.link.decoding import MatrixDecoder
 from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
+from oisac.link.low_turns import LowContrastTurns
 from oisac.link.markers import MarkerCandidate, find_candidates, screen_indices, stripe_score
 from oisac.link.memory import FailedScreens
 from oisac.link.packet import Mode, VelocityLimits
@@ -41,6 +42,7 @@ from oisac.link.refine import diagonal_centres
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
 from oisac.link.scoring import homographies
+from oisac.link.windows import ring_window, search_window
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 
@@ -148,6 +150,7 @@ class Receiver:
         self._failed = FailedScreens(self.params.failed_memory)
         self._track_fails = 0  # images in a row whose tracked screen did not decode
         self._cluttered = False  # the last cold search had more candidates than the cap
+        self._low_turns = LowContrastTurns(self.params)
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -260,6 +263,8 @@ class Receiver:
                 return RxResult("no_markers", None, None, reason, timings, counters=state.counters)
             primary, sightings = firm[0], ()
         found, result, _ = primary
+        if found.low and result.packet is not None:
+            self._low_turns.decoded(self._frame)
         self._track_fails = 0 if result.packet is not None else self._track_fails + 1
         self._last, self._rings, self._last_size = found.points, found.rings, found.size
         cold_look_alike = self.verifier is not None and not found.tracked
@@ -295,14 +300,7 @@ class Receiver:
 
         if self._rings is not None:
             t = time.perf_counter()
-            rings = self._rings.reshape(-1, 2)
-            lo, hi = rings.min(axis=0), rings.max(axis=0)
-            module = float(np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2).max())
-            p = self.params
-            margin = p.follow_margin_modules * module / self.layout.marker_modules + p.follow_margin_px
-            window = frame.window(
-                int(lo[0] - margin), int(lo[1] - margin), int(hi[0] + margin) + 1, int(hi[1] + margin) + 1
-            )
+            window = frame.window(*ring_window(self._rings, self.layout.marker_modules, self.params))
             timings["gray"] += time.perf_counter() - t
             followed = self._follow(window, timings)
             if followed is not None:
@@ -314,22 +312,12 @@ class Receiver:
         timings["gray"] += time.perf_counter() - t
         if self._last is not None and self._track_fails < self.params.retrack_after:
             # (a tracked screen that keeps failing would only be found there again)
-            for found in self._search(gray, self._window(self._last, gray.shape), timings, state, more):
+            near = search_window(self._last, self._last_size, gray.shape, self.params)
+            for found in self._search(gray, near, timings, state, more):
                 yield found, gray
         state.full = True
         for found in self._search(gray, None, timings, state, more):
             yield found, gray
-
-    def _window(self, last: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
-        lo = last.min(axis=0)
-        hi = last.max(axis=0)
-        p = self.params
-        margin = p.window_sizes * self._last_size + p.window_extent * float((hi - lo).max()) + p.window_px
-        x0 = max(int(lo[0] - margin), 0)
-        y0 = max(int(lo[1] - margin), 0)
-        x1 = min(int(hi[0] + margin) + 1, shape[1])
-        y1 = min(int(hi[1] + margin) + 1, shape[0])
-        return x0, y0, x1, y1
 
     def _search(
         self,
@@ -352,8 +340,9 @@ class Receiver:
             ]
             if self._cluttered:  # degraded mode: one pass per image, in turn
                 passes = [passes[self._frame % 2]]
-            elif self._low_passes:  # then, if nothing decoded, the low-contrast passes
-                passes += [(max(p.min_block_far, (width // f) | 1), True) for f in p.low_contrast_fractions]
+            elif self._low_passes:  # then, if nothing decoded, low-contrast passes in turn
+                due = self._low_turns.due(self._frame)
+                passes += [(max(p.min_block_far, (width // f) | 1), True) for f in due]
             self._cluttered = False
         else:
             x0, y0, x1, y1 = window
@@ -373,6 +362,7 @@ class Receiver:
                 roi, block, (x0, y0), p, rotation, state.counters, low, self.layout.marker_modules
             )
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
+            state.counters["low_passes"] = state.counters.get("low_passes", 0) + int(low)
             cluttered = window is None and len(cands) >= p.max_candidates
             seen_clutter |= len(cands) >= p.max_candidates
             if cluttered:

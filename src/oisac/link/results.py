@@ -50,8 +50,9 @@ class RxResult:
         counters: Work done on the image: ``contours``, ``nests`` (contours examined one by
             one), ``candidates``, ``edges``, ``edge_pairs``, ``screens`` (assembled),
             ``duplicate_checks``, ``quads`` (stripe-checked), ``refines``, ``decoded``
-            (screens decoded), ``copy_decodes`` (decodings of copies), ``audit`` (1 if the
-            whole image was audited while tracking).
+            (screens decoded), ``copy_decodes`` (decodings of copies), ``low_passes``
+            (low-contrast passes), ``audit`` (1 if the whole image was audited while
+            tracking).
     """
 
     status: RxStatus

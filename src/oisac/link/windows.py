@@ -1,0 +1,48 @@
+"""The windows a tracking receiver searches first: around last frame's rings, and its points."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from oisac.link.params import DetectorParams
+
+__all__ = ["ring_window", "search_window"]
+
+
+def ring_window(rings: np.ndarray, marker_modules: int, p: DetectorParams) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` around last frame's ring centre lines, for re-fitting them in place.
+
+    Args:
+        rings: (4, 4, 2) outer-ring centre lines of the four markers, image pixels.
+        marker_modules: The layout's marker side, modules.
+        p: ``follow_margin_modules`` and ``follow_margin_px`` are used.
+
+    Returns:
+        The window's corners, pixels (not clipped to the image).
+    """
+    flat = rings.reshape(-1, 2)
+    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    module = float(np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2).max())
+    margin = p.follow_margin_modules * module / marker_modules + p.follow_margin_px
+    return int(lo[0] - margin), int(lo[1] - margin), int(hi[0] + margin) + 1, int(hi[1] + margin) + 1
+
+
+def search_window(
+    last: np.ndarray, last_size: float, shape: tuple[int, ...], p: DetectorParams
+) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` around last frame's marker centres, clipped to an image of ``shape``.
+
+    Args:
+        last: (4, 2) last marker centres, pixels.
+        last_size: Their mean marker size, pixels.
+        shape: The image's shape, ``(H, W, ...)``.
+        p: ``window_sizes``, ``window_extent`` and ``window_px`` are used.
+    """
+    lo = last.min(axis=0)
+    hi = last.max(axis=0)
+    margin = p.window_sizes * last_size + p.window_extent * float((hi - lo).max()) + p.window_px
+    x0 = max(int(lo[0] - margin), 0)
+    y0 = max(int(lo[1] - margin), 0)
+    x1 = min(int(hi[0] + margin) + 1, shape[1])
+    y1 = min(int(hi[1] + margin) + 1, shape[0])
+    return x0, y0, x1, y1
