@@ -45,5 +45,8 @@ def leader_command(command: np.ndarray, target: np.ndarray, accel: np.ndarray, s
     """
     if stopped:
         return np.zeros(2)
-    step = accel * SUBSTEP
-    return np.asarray(command + np.clip(target - command, -step, step), dtype=np.float64)
+    out = []
+    for c, goal, a in zip(command.tolist(), target.tolist(), accel.tolist(), strict=True):
+        step = a * SUBSTEP
+        out.append(c + min(max(goal - c, -step), step))  # np.clip's min(max(x, lo), hi), in floats
+    return np.array(out, dtype=np.float64)

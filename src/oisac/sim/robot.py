@@ -396,6 +396,11 @@ class KobukiBase:
         self.wheel = np.zeros(2)  # wheel velocity in command units, m/s and rad/s
         self.body = np.zeros(2)  # true body velocity
         self.accel = np.zeros(2)  # wheel acceleration over the last step
+        # the step in Python floats (a two-element step costs more in numpy calls than in sums)
+        self._limits = (float(self.accel_max[0]), float(self.accel_max[1]))
+        self._limited = bool(np.isfinite(self.accel_max).any())
+        self._ratios = (float(self.ratio[0]), float(self.ratio[1]))
+        self._slips = bool((self.ratio != 1.0).any())
 
     def step(self, command: npt.ArrayLike) -> FloatArray:
         """Advance one step ``dt`` with ``command`` ``[v, omega]``; returns the body velocity."""
@@ -403,16 +408,23 @@ class KobukiBase:
         if self._delay:
             self._queue.append(cmd)
             cmd = self._queue.popleft() if len(self._queue) > self._delay else np.zeros(2)
+        c0, c1 = float(cmd[0]), float(cmd[1])
+        w0, w1 = float(self.wheel[0]), float(self.wheel[1])
         if self.tau > 0:
-            a = (cmd - self.wheel) / self.tau
-            if np.isfinite(self.accel_max).any():
-                a = np.clip(a, -self.accel_max, self.accel_max)
-            self.accel = a
-            self.wheel = self.wheel + a * self.dt
+            a0, a1 = (c0 - w0) / self.tau, (c1 - w1) / self.tau
+            if self._limited:  # np.clip's min(max(a, -limit), limit)
+                m0, m1 = self._limits
+                a0, a1 = min(max(a0, -m0), m0), min(max(a1, -m1), m1)
+            self.accel = np.array([a0, a1])
+            self.wheel = np.array([w0 + a0 * self.dt, w1 + a1 * self.dt])
         else:
-            self.accel = (cmd - self.wheel) / self.dt
+            self.accel = np.array([(c0 - w0) / self.dt, (c1 - w1) / self.dt])
             self.wheel = cmd.copy()
-        self.body = self.wheel * self.ratio if (self.ratio != 1.0).any() else self.wheel
+        if self._slips:
+            r0, r1 = self._ratios
+            self.body = np.array([float(self.wheel[0]) * r0, float(self.wheel[1]) * r1])
+        else:
+            self.body = self.wheel
         return self.body
 
     def stop(self) -> None:

@@ -334,8 +334,8 @@ class World:
         then its base; each follower: its command through its Kobuki base; its acceleration
         shakes its camera.
         """
-        v_t, w_t, _ = self._profile(t)
-        self.u_lcmd = leader_command(self.u_lcmd, np.array([v_t, w_t]), self._accel, stopped)
+        _, seg = self.scenario.segment_at(t)
+        self.u_lcmd = leader_command(self.u_lcmd, np.array([seg.v, seg.omega]), self._accel, stopped)
         if stopped:
             self.leader_base.stop()
         self.u_leader = self._leader.step(self.u_lcmd)
