@@ -47,16 +47,25 @@ def test_sensor_on_a_flat_image_is_the_whole_image_path(motion: float, grey: int
             assert np.array_equal(whole.add_noise(a, eff), part.add_noise(b, eff, None, known))
 
 
-def test_screen_scaler_reuses_only_what_screens_share() -> None:
+@pytest.mark.parametrize("black_white", [False, True])
+def test_screen_scaler_reuses_only_what_screens_share(black_white: bool) -> None:
     rng = np.random.default_rng(2)
-    static = rng.integers(0, 256, (216, 384), dtype=np.uint8)
+
+    def pixels(shape: tuple[int, int]) -> np.ndarray:
+        if black_white:  # the default link mode's screens
+            return (rng.random(shape) < 0.5).astype(np.uint8) * 255
+        return rng.integers(0, 256, shape, dtype=np.uint8)
+
+    static = pixels((216, 384))
     box = (97, 23, 290, 191)
     scaler = ScreenScaler(box)
-    response = np.clip(np.rint(20.0 + 0.8 * np.arange(256)), 0, 255).astype(np.uint8)
-    for k in range(8):
+    response = np.clip(np.rint(20.0 + 0.8 * np.arange(256) ** 1.01), 0, 255).astype(np.uint8)
+    for k in range(9):
         screen = static.copy()
-        screen[23:191, 97:290] = rng.integers(0, 256, (168, 193), dtype=np.uint8)
-        scale = (0.09, 0.3, 1.0)[k % 3]
+        screen[23:191, 97:290] = pixels((168, 193))
+        if black_white and k == 4:
+            screen[30, 100] = 77  # one grey pixel: the shortcut does not apply
+        scale = (0.09, 0.3, 1.0, 0.45)[k % 4]
         expected, got = downscale(screen, scale, scale, response), scaler(screen, scale, scale, response)
         assert expected[1:] == got[1:]
         assert np.array_equal(expected[0], got[0])

@@ -29,6 +29,8 @@ ByteArray = npt.NDArray[np.uint8]
 Z_NEAR = 0.01
 #: Halved screens a :class:`ScreenScaler` keeps (one per plan and display response).
 LEVELS_KEPT = 4
+#: A screen's white.
+WHITE = 255
 
 
 def translation(dx: float, dy: float) -> FloatArray:
@@ -161,9 +163,37 @@ def _plan(shape: tuple[int, ...], target_x: float, target_y: float) -> _Plan:
     return _Plan(n, n if mapped_at < 0 else mapped_at, target)
 
 
-def _halve(img: np.ndarray, plan: _Plan, response: ByteArray) -> np.ndarray:
-    """The plan's LUT and halvings (each output pixel from its own 2**n x 2**n block only)."""
-    for level in range(plan.halvings):
+def _two_level(img: np.ndarray) -> bool:
+    """Every pixel is black (0) or white (255)."""
+    return int(cv2.countNonZero(cv2.inRange(img, 1, 254))) == 0
+
+
+def _mapped_quads(response: ByteArray) -> ByteArray:
+    """What a black-and-white image's 2x2 averages become if the LUT comes first.
+
+    OpenCV's exact 2x2 area average is ``(a + b + c + d + 2) >> 2``: of 0s and 255s, it tells
+    how many are white (0, 64, 128, 191 or 255), and the average of their mapped values follows.
+    """
+    table = response.copy()
+    black, white = int(response[0]), int(response[WHITE])
+    for k in range(5):
+        table[(k * WHITE + 2) >> 2] = (k * white + (4 - k) * black + 2) >> 2
+    return table
+
+
+def _halve(img: np.ndarray, plan: _Plan, response: ByteArray, two_level: bool = False) -> np.ndarray:
+    """The plan's LUT and halvings (each output pixel from its own 2**n x 2**n block only).
+
+    ``two_level``: ``img`` is black and white, so a LUT before the first halving is one after it.
+    """
+    first = 0
+    if two_level and plan.mapped_at == 0 and plan.halvings > 0:
+        h, w = img.shape[:2]
+        img = cv2.LUT(
+            cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_AREA), _mapped_quads(response)
+        )
+        first = 1
+    for level in range(first, plan.halvings):
         if level == plan.mapped_at:
             img = cv2.LUT(img, response)
         h, w = img.shape[:2]
@@ -180,11 +210,16 @@ class ScreenScaler:
             The exact halvings of the last screen are then kept per plan and response, and a
             screen's halvings recomputed only over the box (each output pixel averages its own
             block of screen pixels, so the values are those of the whole screen's halvings).
+
+    A black-and-white screen (the default link mode's) whose LUT comes before the first halving
+    is halved first and mapped after (:func:`_mapped_quads`): the same values from a quarter of
+    the look-ups.
     """
 
     def __init__(self, varying: tuple[int, int, int, int] | None = None) -> None:
         self.varying = varying
         self._levels: dict[tuple[_Plan, bytes], np.ndarray] = {}
+        self._outside_two_level: bool | None = None  # the screens' common part is black and white
 
     def __call__(
         self, screen: np.ndarray, target_x: float, target_y: float, response: ByteArray
@@ -201,22 +236,34 @@ class ScreenScaler:
         return img, w / full_w, h / full_h
 
     def _halvings(self, screen: np.ndarray, plan: _Plan, response: ByteArray) -> np.ndarray:
+        quads = plan.mapped_at == 0 and plan.halvings > 0  # where black and white pays
         if self.varying is None:
-            return _halve(screen, plan, response)
-        key = (plan, response.tobytes())
-        level = self._levels.get(key)
-        if level is None:
-            level = _halve(screen, plan, response)
-            if len(self._levels) >= LEVELS_KEPT:
-                self._levels.pop(next(iter(self._levels)))
-            self._levels[key] = level
-            return level
+            return _halve(screen, plan, response, quads and _two_level(screen))
         block = 1 << plan.halvings
         full_h, full_w = screen.shape
         x0, y0, x1, y1 = self.varying
         x0, y0 = max(0, x0 // block * block), max(0, y0 // block * block)
         x1, y1 = min(full_w, -(-x1 // block) * block), min(full_h, -(-y1 // block) * block)
-        if x1 > x0 and y1 > y0:
-            part = _halve(screen[y0:y1, x0:x1], plan, response)
-            level[y0 // block : y1 // block, x0 // block : x1 // block] = part
+        part = screen[y0:y1, x0:x1]
+        two_level = quads and _two_level(part)
+        key = (plan, response.tobytes())
+        level = self._levels.get(key)
+        if level is None:
+            level = _halve(screen, plan, response, two_level and self._outside_black_white(screen))
+            if len(self._levels) >= LEVELS_KEPT:
+                self._levels.pop(next(iter(self._levels)))
+            self._levels[key] = level
+        elif x1 > x0 and y1 > y0:
+            level[y0 // block : y1 // block, x0 // block : x1 // block] = _halve(
+                part, plan, response, two_level
+            )
         return level
+
+    def _outside_black_white(self, screen: np.ndarray) -> bool:
+        """The part every screen shares is black and white (found on the first screen)."""
+        if self._outside_two_level is None and self.varying is not None:
+            grey = cv2.inRange(screen, 1, 254)
+            x0, y0, x1, y1 = (max(0, v) for v in self.varying)
+            inside = int(cv2.countNonZero(grey[y0:y1, x0:x1])) if x1 > x0 and y1 > y0 else 0
+            self._outside_two_level = int(cv2.countNonZero(grey)) == inside
+        return bool(self._outside_two_level)
