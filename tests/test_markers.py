@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from oisac.link.markers import _clear_speckle, _contour_areas, _largest_children, find_candidates
+from oisac.link.binary import clear_speckle
+from oisac.link.markers import _contour_areas, _largest_children, find_candidates
 from oisac.link.packet import Mode, Packet
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
@@ -52,7 +53,7 @@ def test_largest_children_match_a_direct_search():
 def test_speckle_is_cleared_and_bars_are_kept():
     binary = _busy_binary(np.random.default_rng(2))
     before = binary.copy()
-    _clear_speckle(binary)
+    clear_speckle(binary)
     inside = binary[105:215, 85:295]
     assert np.count_nonzero(inside) < 0.02 * inside.size  # the noise burst's inside is blank
     np.testing.assert_array_equal(binary[:65, :65], before[:65, :65])  # the nested squares stay
@@ -74,7 +75,7 @@ def test_clearing_keeps_every_marker_of_a_screen(mode, distance, monkeypatch):
     gray = cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY)
     block = max(7, (gray.shape[1] // 80) | 1)
     with_clearing = find_candidates(gray, block)
-    monkeypatch.setattr("oisac.link.markers._clear_speckle", lambda binary: None)
+    monkeypatch.setattr("oisac.link.binary.clear_speckle", lambda binary: None)
     without = find_candidates(gray, block)
     assert len(with_clearing) == len(without) >= 4
     for a, b in zip(with_clearing, without, strict=True):

@@ -4,19 +4,21 @@ The auto-exposure of a camera that sees a window or a lit wall sets the leader's
 tens of grey levels deep; the receiver's standard binarisation (a fixed offset above the local
 mean) blanks its markers' rings, and a bright background beside the panel lifts the local
 mean over the panel's white. The low-contrast passes
-(:func:`oisac.link.markers._binarise_low_contrast`) find them; the packet's check still
+(:func:`oisac.link.binary.binarise_low_contrast`) find them; the packet's check still
 decides what is accepted.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
 from oisac.errors import InputError
+from oisac.link.binary import binarise_low_contrast
 from oisac.link.codec import encode_default
 from oisac.link.low_turns import LowContrastTurns
 from oisac.link.markers import find_candidates
@@ -168,3 +170,31 @@ def test_a_dim_screen_that_needs_the_large_window_is_found_on_its_turn():
     # the link is in low contrast now: a cold search runs every low-contrast pass
     rx.reset()
     assert rx.receive(_blinds()).counters["low_passes"] == len(DEFAULT_PARAMS.low_contrast_fractions)
+
+
+def _corner_pixels(binary: np.ndarray) -> int:
+    flips_right = binary[:-1, 1:] != binary[:-1, :-1]
+    flips_down = binary[1:, :-1] != binary[:-1, :-1]
+    return int((flips_right & flips_down).sum())
+
+
+def test_coarse_noise_raises_the_low_contrast_margin_until_its_corners_fit_the_budget():
+    # a flat grey wall seen through blurred sensor noise: at a margin of one grey level, its
+    # binary image is a field of blobs, thousands of contours to trace
+    rng = np.random.default_rng(3)
+    noise = cv2.GaussianBlur(rng.normal(0.0, 4.0, (480, 640)), (0, 0), 1.2)
+    wall = np.clip(120.0 + noise, 0, 255).astype(np.uint8)
+    p = DEFAULT_PARAMS
+    unraised = binarise_low_contrast(wall, 9, DetectorParams(low_contrast_raises=0))
+    assert _corner_pixels(unraised) > p.low_contrast_max_corners
+    raised = binarise_low_contrast(wall, 9, p)
+    assert _corner_pixels(raised) <= p.low_contrast_max_corners
+    # a dim screen's frame is under the budget: its binary image is the unraised one
+    gray = np.asarray(cv2.cvtColor(_shot(0.8, 30.0, 20.0, 50.0, 1.5, 0).image, cv2.COLOR_BGR2GRAY))
+    assert np.array_equal(
+        binarise_low_contrast(gray, 9, p), binarise_low_contrast(gray, 9, replace(p, low_contrast_raises=0))
+    )
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_raises=-1)
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_floor_step=0.0)

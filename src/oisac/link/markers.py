@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from oisac.link.assembly import facing_short_edges, long_short_cycles, rank_quads
+from oisac.link.binary import binarise, binarise_low_contrast
 from oisac.link.edges import pair_kinds
 from oisac.link.holes import hole_nests, polygons
 from oisac.link.layout import ScreenLayout
@@ -55,7 +56,7 @@ def find_candidates(
             :func:`focus_point`).
         counters: Work counts to add to (``contours``, ``nests``, ``candidates``).
         low_contrast: Binarise against the window's mean plus a margin that follows its
-            contrast (:func:`_binarise_low_contrast`) instead of a fixed offset.
+            contrast (:func:`~oisac.link.binary.binarise_low_contrast`) instead of a fixed offset.
         modules: With ``low_contrast``, the layout's marker side in modules: markers whose
             outer ring merged with a neighbour are found from their black ring too
             (:func:`~oisac.link.holes.hole_nests`).
@@ -65,7 +66,7 @@ def find_candidates(
         ``params.max_candidates``.
     """
     p = params
-    binary = _binarise_low_contrast(gray, block, p) if low_contrast else _binarise(gray, block, p)
+    binary = binarise_low_contrast(gray, block, p) if low_contrast else binarise(gray, block, p)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
@@ -125,50 +126,6 @@ def _examine(
             corners += off
         found.append((int(depth[n]), MarkerCandidate(centre=centres[n], size=sizes[n], quad=corners)))
     return found
-
-
-def _binarise(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
-    """The adaptive-threshold binary image, clipped whites kept, speckle cleared."""
-    binary = cv2.adaptiveThreshold(
-        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, p.threshold_offset
-    )
-    # a clipped white (an exposure set for a dark room) is never above its own mean: keep it
-    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
-    cv2.bitwise_or(binary, clipped, dst=binary)
-    if (p.speckle_window, p.speckle_density) == (
-        DEFAULT_PARAMS.speckle_window,
-        DEFAULT_PARAMS.speckle_density,
-    ):
-        _clear_speckle(binary)
-    else:
-        _clear_speckle(binary, p.speckle_window, p.speckle_density)
-    return np.asarray(binary)
-
-
-def _binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
-    """A binary image for screens of low contrast: dim, backlit, or seen at a steep angle.
-
-    A pixel is white if it is above the mean of its window by ``p.low_contrast_floor`` grey
-    levels or ``p.low_contrast_std`` standard deviations of the window, whichever is more: a
-    screen whose white is only a few grey levels above its black (a dim panel in front of a
-    window, a TN panel off-axis, a blurred ring) keeps its rings, where the fixed offset of
-    :func:`_binarise` blanks them, while a window of high contrast (a bright background beside
-    a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
-    cleared as there; then a majority filter (``p.low_contrast_majority``) removes the blobs of
-    a pixel or two that the noise of flat areas leaves at so small a margin.
-    """
-    size = (block, block)
-    mean = cv2.boxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
-    square = cv2.sqrBoxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
-    std = cv2.sqrt(cv2.max(cv2.subtract(square, cv2.multiply(mean, mean)), 0.0))
-    threshold = cv2.add(mean, cv2.max(cv2.multiply(std, p.low_contrast_std), p.low_contrast_floor))
-    binary = cv2.compare(gray.astype(np.float32), threshold, cv2.CMP_GT)
-    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
-    cv2.bitwise_or(binary, clipped, dst=binary)
-    _clear_speckle(binary, p.speckle_window, p.speckle_density)
-    if p.low_contrast_majority:
-        binary = cv2.medianBlur(binary, p.low_contrast_majority)
-    return np.asarray(binary)
 
 
 def _nests(
@@ -330,29 +287,6 @@ def _box_centres(contours: Sequence[np.ndarray]) -> np.ndarray:
     lo = np.minimum.reduceat(pts, starts, axis=0)
     hi = np.maximum.reduceat(pts, starts, axis=0)
     return np.asarray(0.5 * (lo + hi), dtype=np.float64)
-
-
-def _clear_speckle(
-    binary: np.ndarray,
-    window: int = DEFAULT_PARAMS.speckle_window,
-    density_limit: float = DEFAULT_PARAMS.speckle_density,
-) -> None:
-    """Blank, in place, regions where the binary image flips in both directions at most pixels.
-
-    A marker is made of bars at least a module wide, so its binary image has such "corner"
-    pixels only at its few ring corners; per-pixel noise (a burst, a texture finer than any
-    readable marker) has them everywhere and would give thousands of contours to trace.
-    """
-    if binary.shape[0] < 2 or binary.shape[1] < 2:
-        return
-    corner = cv2.bitwise_and(
-        cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]), cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1])
-    )
-    density = cv2.blur(corner, (window, window))
-    # 255 where not noise (an 8-bit threshold is floored: density > limit, as before)
-    keep = cv2.threshold(density, density_limit * 255, 255, cv2.THRESH_BINARY_INV)[1]
-    view = binary[:-1, :-1]
-    cv2.bitwise_and(view, keep, dst=view)
 
 
 def _centroids(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -78,6 +78,15 @@ class DetectorParams:
     frames with no screen, a median of 4,400 contours a pass (1,600 with the filter). Rings a
     module wide stay; on 1,400 wild-camera frames (seed 2, 0.5 to 1.5 m and 0 to 50 degrees)
     the filter lost 3 frames and gained 3."""
+    low_contrast_max_corners: int = 6000
+    """Low-contrast passes: most corner pixels (where the binary image flips both ways) before
+    the margin is raised; a third of them is about the number of contours to trace (1,600 a
+    pass in the median fuzz frame, 5,600 at most). On 1,400 wild-camera frames (seed 2, 0.5
+    to 1.5 m, 0 to 50 degrees) the raise lost 7 frames at 6,000 and 34 at 3,000."""
+    low_contrast_floor_step: float = 1.0
+    """Low-contrast passes: grey levels the margin is raised by when the corners are too many."""
+    low_contrast_raises: int = 3
+    """Low-contrast passes: most raises of the margin (each a binarisation more, ~1 ms)."""
     low_contrast_edge: float = 6.0
     """Low-contrast passes: least white-black spread of a short edge's template and of the
     stripe samples, grey levels (``template_contrast`` and ``stripe_contrast`` elsewhere)."""
@@ -222,10 +231,23 @@ class DetectorParams:
             "audit_every",
             "low_contrast_per_image",
             "low_contrast_hold",
+            "low_contrast_max_corners",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"DetectorParams.{name} must be a positive integer, got {value!r}")
+        if (
+            isinstance(self.low_contrast_raises, bool)
+            or not isinstance(self.low_contrast_raises, int)
+            or (self.low_contrast_raises < 0)
+        ):
+            raise InputError(
+                f"DetectorParams.low_contrast_raises must be >= 0, got {self.low_contrast_raises!r}"
+            )
+        if not self.low_contrast_floor_step > 0:
+            raise InputError(
+                f"DetectorParams.low_contrast_floor_step must be > 0, got {self.low_contrast_floor_step!r}"
+            )
         m = self.low_contrast_majority
         if isinstance(m, bool) or not isinstance(m, int) or m < 0 or (m and (m < 3 or m % 2 == 0)):
             raise InputError(

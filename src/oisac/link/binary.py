@@ -1,0 +1,108 @@
+"""Binary images of a grey camera image, for the marker search's contour tracing.
+
+:func:`binarise` is the standard adaptive threshold; :func:`binarise_low_contrast` the
+low-contrast passes' margin that follows each window's contrast. Both keep clipped whites and
+clear speckle (:func:`clear_speckle`), so that noise finer than any readable marker is not
+traced as thousands of contours.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from oisac.link.params import DEFAULT_PARAMS, DetectorParams
+
+__all__ = ["binarise", "binarise_low_contrast", "clear_speckle"]
+
+
+def binarise(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
+    """The adaptive-threshold binary image, clipped whites kept, speckle cleared."""
+    binary = cv2.adaptiveThreshold(
+        gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, p.threshold_offset
+    )
+    # a clipped white (an exposure set for a dark room) is never above its own mean: keep it
+    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
+    cv2.bitwise_or(binary, clipped, dst=binary)
+    if (p.speckle_window, p.speckle_density) == (
+        DEFAULT_PARAMS.speckle_window,
+        DEFAULT_PARAMS.speckle_density,
+    ):
+        clear_speckle(binary)
+    else:
+        clear_speckle(binary, p.speckle_window, p.speckle_density)
+    return np.asarray(binary)
+
+
+def binarise_low_contrast(gray: np.ndarray, block: int, p: DetectorParams) -> np.ndarray:
+    """A binary image for screens of low contrast: dim, backlit, or seen at a steep angle.
+
+    A pixel is white if it is above the mean of its window by ``p.low_contrast_floor`` grey
+    levels or ``p.low_contrast_std`` standard deviations of the window, whichever is more: a
+    screen whose white is only a few grey levels above its black (a dim panel in front of a
+    window, a TN panel off-axis, a blurred ring) keeps its rings, where the fixed offset of
+    :func:`binarise` blanks them, while a window of high contrast (a bright background beside
+    a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
+    cleared as there; then a majority filter (``p.low_contrast_majority``) removes the blobs of
+    a pixel or two that the noise of flat areas leaves at so small a margin. Where the noise is
+    coarser, the binary image would still have more corner pixels (a third of them a contour
+    to trace, in the fuzz campaign's frames) than ``p.low_contrast_max_corners``: the margin is
+    then raised by ``p.low_contrast_floor_step`` grey levels, up to ``p.low_contrast_raises``
+    times, so that the noise cannot make the pass cost a multiple of a normal one.
+    """
+    size = (block, block)
+    mean = cv2.boxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
+    margin = cv2.sqrBoxFilter(gray, cv2.CV_32F, size, borderType=cv2.BORDER_REPLICATE)
+    # in place, one buffer: the square mean -> variance -> std -> margin (a quarter less time)
+    cv2.subtract(margin, cv2.multiply(mean, mean), dst=margin)
+    cv2.max(margin, 0.0, dst=margin)
+    cv2.sqrt(margin, dst=margin)
+    cv2.multiply(margin, p.low_contrast_std, dst=margin)
+    level = gray.astype(np.float32)
+    clipped = cv2.threshold(gray, p.saturated - 1, 255, cv2.THRESH_BINARY)[1]
+    floor = p.low_contrast_floor
+    for raised in range(p.low_contrast_raises + 1):
+        binary = cv2.compare(level, cv2.add(mean, cv2.max(margin, floor)), cv2.CMP_GT)
+        cv2.bitwise_or(binary, clipped, dst=binary)
+        clear_speckle(binary, p.speckle_window, p.speckle_density)
+        if p.low_contrast_majority:
+            binary = cv2.medianBlur(binary, p.low_contrast_majority)
+        if (
+            raised == p.low_contrast_raises
+            or cv2.countNonZero(_corners(binary)) <= p.low_contrast_max_corners
+        ):
+            break
+        floor += p.low_contrast_floor_step
+    return np.asarray(binary)
+
+
+def clear_speckle(
+    binary: np.ndarray,
+    window: int = DEFAULT_PARAMS.speckle_window,
+    density_limit: float = DEFAULT_PARAMS.speckle_density,
+) -> None:
+    """Blank, in place, regions where the binary image flips in both directions at most pixels.
+
+    A marker is made of bars at least a module wide, so its binary image has such "corner"
+    pixels only at its few ring corners; per-pixel noise (a burst, a texture finer than any
+    readable marker) has them everywhere and would give thousands of contours to trace.
+    """
+    if binary.shape[0] < 2 or binary.shape[1] < 2:
+        return
+    density = cv2.blur(_corners(binary), (window, window))
+    # 255 where not noise (an 8-bit threshold is floored: density > limit, as before)
+    keep = cv2.threshold(density, density_limit * 255, 255, cv2.THRESH_BINARY_INV)[1]
+    view = binary[:-1, :-1]
+    cv2.bitwise_and(view, keep, dst=view)
+
+
+def _corners(binary: np.ndarray) -> np.ndarray:
+    """(H - 1, W - 1) 255 where the binary image flips both to the right and downwards, else 0."""
+    if binary.shape[0] < 2 or binary.shape[1] < 2:
+        return np.zeros((max(binary.shape[0] - 1, 0), max(binary.shape[1] - 1, 0)), np.uint8)
+    return np.asarray(
+        cv2.bitwise_and(
+            cv2.bitwise_xor(binary[:-1, 1:], binary[:-1, :-1]),
+            cv2.bitwise_xor(binary[1:, :-1], binary[:-1, :-1]),
+        )
+    )
