@@ -108,6 +108,7 @@ class CameraModel:
         self._cast_bgrx = cast.view(np.int32).ravel()
         self._sensor = Sensor(rng, w, h)  # draws the noise bank
         self._noisy = np.empty((h, w, 3), dtype=np.uint8)
+        self._scene = np.empty((h, w, 3), dtype=np.uint8)  # the background drawn into
         self._screen_cache: dict[tuple[object, ...], tuple[np.ndarray, float, float]] = {}
         if varying is not None:
             x0, y0, x1, y1 = (int(v) for v in varying)
@@ -300,6 +301,7 @@ class CameraModel:
         return CameraFrame(image=img, points=points, screen_in_view=in_view, homography=hom)
 
     def _background(self, background: np.ndarray | None) -> ByteArray:
+        """The scene to draw the panel into: a work buffer (a capture's result never is one)."""
         w, h = self.intrinsics.width, self.intrinsics.height
         if background is not None:
             if (
@@ -310,10 +312,12 @@ class CameraModel:
                 raise InputError(
                     f"background must be a ({h}, {w}, 3) uint8 BGR array, got {_describe(background)}"
                 )
-            return np.array(background, dtype=np.uint8, order="C", copy=True)
+            np.copyto(self._scene, background)
+            return self._scene
         if self.backgrounds is not None:
             return self.backgrounds.sample(self._rng)
-        return np.full((h, w, 3), _MID_GREY, dtype=np.uint8)
+        self._scene.fill(_MID_GREY)
+        return self._scene
 
     def _draw_panel(
         self,

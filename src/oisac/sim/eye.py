@@ -35,6 +35,7 @@ __all__ = ["Eye"]
 
 SHAKE_HZ, SHAKE_DECAY = 6.0, 0.4  # body-shake frequency (Hz) and decay time (s)
 LIAR_ACCEL = np.array([0.5, 0.2])  # m/s^2, rad/s^2: a lying screen ramps like a leader (SPEC limits)
+SCREENS_KEPT = 8  # rendered screens kept for the frames that show them again
 _CLEAN = CameraEffects(defocus_sigma_px=0.0, noise_sigma=0.0, jpeg_quality=None)  # a first layer
 
 
@@ -181,8 +182,10 @@ class Eye:
                     accel=msg.accel if default else (0, 0),
                 )
             self.renderer.counter = msg.seq  # a keyed leader counts its published messages
-            if len(self.screens) > 8:
-                self.screens.clear()
+            if len(self.screens) > SCREENS_KEPT:
+                # the oldest goes: its memory takes the next screen (letting all go at once hands
+                # the pages back to the system, to be faulted in again)
+                self.screens.pop(next(iter(self.screens)))
             self.screens[key] = self.renderer.render(packet)
         return self.screens[key], hash(key) & 0x7FFFFFFF
 

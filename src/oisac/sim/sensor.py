@@ -165,7 +165,7 @@ class Sensor:
         b0, b1 = max(0, y0 - ry), min(h, y1 + ry)  # the rows the blur changes
         s0, s1 = max(0, b0 - ry - 1), min(h, b1 + ry + 1)  # and the rows they read, with a margin
         band = np.ascontiguousarray(img[s0:s1])
-        res = self._filter(band, k, np.empty_like(band), np.empty_like(band))
+        res = self._filter(band, k, self._blur_a[: s1 - s0], self._blur_b[: s1 - s0])
         if grey != flat.grey:
             img[:b0] = grey
             img[b1:] = grey
