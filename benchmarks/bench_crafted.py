@@ -14,7 +14,8 @@ and the worst image with a cold receiver (a new one for each image).
 Times are the CPU time of the decoding thread (OpenCV runs on one thread, so all the work is
 in it), not wall time: other processes on a shared machine do not count. Each image is timed
 ``--repeats`` times on copies of the receiver (garbage collection off during the call) and
-the least time is kept.
+the least time is kept. Each video's ratios are against normal frames timed between its
+images (``NORMAL_PER_IMAGE`` each), in the same minutes.
 
 Run:  python benchmarks/bench_crafted.py [--normal 300] [--frames 30] [--repeats 5] [--markdown FILE]
 """
@@ -44,6 +45,8 @@ from oisac.sim.backgrounds import BackgroundBank
 from oisac.sim.camera_model import CameraEffects, CameraModel
 
 KEY = LinkKey(bytes(range(32)))
+#: Normal frames timed between two images of a crafted video.
+NORMAL_PER_IMAGE = 2
 
 
 def timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult, Receiver]:
@@ -65,33 +68,47 @@ def timed(rx: Receiver, img: np.ndarray, repeats: int) -> tuple[float, RxResult,
     return best, result, after
 
 
-def normal_median(frames: int, repeats: int, seed: int, keyed: bool) -> float:
-    """Median cold decode time of normal frames, seconds."""
+def normal_frames(frames: int, seed: int, keyed: bool) -> list[np.ndarray]:
+    """Camera images of the leader at random poses over cluttered backgrounds."""
     rng = np.random.default_rng(seed)
     tx = FrameRenderer(key=KEY, counter=1) if keyed else FrameRenderer()
     cam = CameraModel(rng, layout=tx.layout, backgrounds=BackgroundBank(rng))
-    times = []
+    images = []
     for k in range(frames):
         sent = Packet(float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.2, 0.2)), k % 4096)
         pose = RelativePose.from_screen_distance(
             float(rng.uniform(0.5, 3.0)), math.radians(float(rng.uniform(-60, 60)))
         )
-        img = cam.capture(tx.render(sent), pose, CameraEffects.randomised(rng)).image
-        rx = Receiver(key=KEY) if keyed else Receiver()
-        times.append(timed(rx, img, repeats)[0])
-    return float(np.median(times))
+        images.append(cam.capture(tx.render(sent), pose, CameraEffects.randomised(rng)).image)
+    return images
+
+
+def cold_time(image: np.ndarray, repeats: int, keyed: bool) -> float:
+    """Least decode time of ``image`` by a new receiver, seconds."""
+    return timed(Receiver(key=KEY) if keyed else Receiver(), image, repeats)[0]
 
 
 def crafted_video(
-    background: np.ndarray, leader: bool, frames: int, repeats: int, keyed: bool
+    background: np.ndarray,
+    leader: bool,
+    frames: int,
+    repeats: int,
+    keyed: bool,
+    normal: list[np.ndarray],
+    offset: int,
 ) -> dict[str, float]:
-    """Times of a video of one crafted background, with or without the leader in view."""
+    """Times of a video of one crafted background, with or without the leader in view.
+
+    Between the video's images, ``NORMAL_PER_IMAGE`` normal frames (from ``offset`` on in
+    ``normal``) are timed cold, so that the video's ratios are against normal frames timed
+    in the same minutes: on a shared machine the speed drifts by 1.5x within minutes.
+    """
     tx = FrameRenderer(key=KEY, counter=1) if keyed else FrameRenderer()
     cam = CameraModel(np.random.default_rng(1), layout=tx.layout)
     pose = RelativePose.from_screen_distance(1.6, math.radians(10))
     effects = CameraEffects(noise_sigma=1.0, jpeg_quality=None)
     rx = Receiver(key=KEY) if keyed else Receiver()
-    times, cold, first = [], [], math.nan
+    times, cold, around, first = [], [], [], math.nan
     for k in range(frames):
         if leader:
             shot = cam.capture(tx.render(Packet(0.2, 0.0, k % 4096)), pose, effects, background=background)
@@ -100,11 +117,21 @@ def crafted_video(
             img, truth = background, None
         dt, r, rx = timed(rx, img, repeats)
         times.append(dt)
-        cold.append(timed(Receiver(key=KEY) if keyed else Receiver(), img, repeats)[0])
+        cold.append(cold_time(img, repeats, keyed))
+        for j in range(NORMAL_PER_IMAGE):
+            around.append(
+                cold_time(normal[(offset + NORMAL_PER_IMAGE * k + j) % len(normal)], repeats, keyed)
+            )
         ok = r.packet is not None and truth is not None and float(np.abs(r.points - truth).max()) < 1.0
         if ok and math.isnan(first):
             first = k
-    return {"median": float(np.median(times)), "worst": max(times), "cold_worst": max(cold), "first": first}
+    return {
+        "median": float(np.median(times)),
+        "worst": max(times),
+        "cold_worst": max(cold),
+        "first": first,
+        "normal": float(np.median(around)),
+    }
 
 
 def main() -> int:
@@ -127,22 +154,26 @@ def main() -> int:
         f"Normal frames: {args.normal}; crafted videos: {args.frames} images; each image the least of "
         f"{args.repeats} timings; CPU ms of the decoding thread.",
         "",
-        "| receiver | frame | with the leader | median | worst | worst / normal median (goal <= 3) "
-        "| cold worst / normal median | leader decoded from image |",
-        "|---|---|---|---|---|---|---|---|",
+        "| receiver | frame | with the leader | median | worst | normal median, interleaved "
+        "| worst / normal median (goal <= 3) | cold worst / normal median | leader decoded from image |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for keyed in (False, True):
         name = "keyed" if keyed else "no key"
-        med = normal_median(args.normal, args.repeats, args.seed, keyed)
-        lines.append(f"| {name} | normal (median of {args.normal}) | yes | {med * 1e3:.2f} | | 1.0 | | |")
+        normal = normal_frames(args.normal, args.seed, keyed)
+        med = float(np.median([cold_time(img, args.repeats, keyed) for img in normal]))
+        lines.append(f"| {name} | normal (median of {args.normal}) | yes | {med * 1e3:.2f} | | 1.0 | | | |")
+        offset = 0
         for scene, make in scenes.items():
             for leader in (True, False):
-                res = crafted_video(make(), leader, args.frames, args.repeats, keyed)
+                res = crafted_video(make(), leader, args.frames, args.repeats, keyed, normal, offset)
+                offset += NORMAL_PER_IMAGE * args.frames
                 first = "-" if math.isnan(res["first"]) else f"{int(res['first'])}"
+                near = res["normal"]
                 lines.append(
                     f"| {name} | {scene} | {'yes' if leader else 'no'} | {res['median'] * 1e3:.2f} "
-                    f"| {res['worst'] * 1e3:.2f} | {res['worst'] / med:.1f} | {res['cold_worst'] / med:.1f} "
-                    f"| {first if leader else 'n/a'} |"
+                    f"| {res['worst'] * 1e3:.2f} | {near * 1e3:.2f} | {res['worst'] / near:.1f} "
+                    f"| {res['cold_worst'] / near:.1f} | {first if leader else 'n/a'} |"
                 )
             print("\n".join(lines[-2:]), flush=True)
     text = "\n".join(lines)
