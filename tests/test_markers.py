@@ -12,6 +12,7 @@ from oisac.link.binary import clear_speckle
 from oisac.link.markers import _contour_areas, _largest_children, find_candidates
 from oisac.link.packet import Mode, Packet
 from oisac.link.receiver import Receiver
+from oisac.link.refine import ring_sides
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.geometry import RelativePose
 from oisac.sim.camera_model import CameraEffects, CameraModel
@@ -113,3 +114,11 @@ def test_sample_reads_long_point_lists_beyond_remaps_map_limit():
     assert np.abs(got[:-1] - pts[:-1, 0]).max() <= 0.51
     assert got[-1] == 0
     assert sample(gray, np.zeros((0, 2))).shape == (0,)
+
+
+def test_ring_sides_are_the_norms_of_the_sides_to_the_bit():
+    rings = np.random.default_rng(4).normal(300.0, 80.0, (6, 4, 2))
+    expected = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2)
+    assert np.array_equal(ring_sides(rings), expected)
+    square = np.array([[[0.0, 0.0], [3.0, 0.0], [3.0, 4.0], [0.0, 4.0]]])
+    assert ring_sides(square).tolist() == [[4.0, 3.0, 4.0, 3.0]]  # side k runs from corner k-1

@@ -38,7 +38,7 @@ from oisac.link.memory import FailedScreens
 from oisac.link.packet import Mode, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.ranking import ScreenRanker
-from oisac.link.refine import diagonal_centres
+from oisac.link.refine import diagonal_centres, ring_sides
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
 from oisac.link.scoring import homographies
@@ -451,9 +451,10 @@ class Receiver:
             if rings is None:
                 return None
             # the markers must keep their shape; a jump or a collapse means we lost them
-            old = np.linalg.norm(self._rings - np.roll(self._rings, 1, axis=1), axis=2)
-            new = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2)
-            if np.abs(new / old - 1).max() > self.params.follow_shape_change:
+            if (
+                np.abs(ring_sides(rings) / ring_sides(self._rings) - 1).max()
+                > self.params.follow_shape_change
+            ):
                 return None
             points = diagonal_centres(rings)
             h = self._homography(points)

@@ -8,10 +8,12 @@ are done at once: one ``cv2.remap`` call and closed-form line fits.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
-__all__ = ["diagonal_centres", "refine_rings", "sample"]
+__all__ = ["diagonal_centres", "refine_rings", "ring_sides", "sample"]
 
 _T = np.linspace(0.2, 0.8, 7)  # profile positions along a side
 _N_S = 15  # samples across a side
@@ -57,12 +59,30 @@ def _homogeneous(pts: np.ndarray) -> np.ndarray:
     return np.concatenate([pts, np.ones((*pts.shape[:-1], 1))], axis=-1)
 
 
+def ring_sides(rings: np.ndarray) -> np.ndarray:
+    """(N, 4) side lengths of (N, 4, 2) ring-ordered quadrilaterals: side k from corner k-1 to k.
+
+    As ``np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2)``, to the bit, at a fifth
+    of its cost (it runs several times a tracked frame).
+    """
+    d = rings - rings[:, _PREV]
+    return np.asarray(np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]))
+
+
 def diagonal_centres(quads: np.ndarray) -> np.ndarray:
     """Intersections of the diagonals of (N, 4, 2) ring-ordered quadrilaterals, (N, 2)."""
     h = _homogeneous(quads)
     c = _cross(_cross(h[:, 0], h[:, 2]), _cross(h[:, 1], h[:, 3]))
     w = np.where(np.abs(c[:, 2]) > 1e-12, c[:, 2], np.nan)
     return np.asarray(c[:, :2] / w[:, None], dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(s_range: tuple[float, float]) -> np.ndarray:
+    """The ``_N_S`` profile positions across a side over ``s_range``, modules (read-only)."""
+    out = np.linspace(s_range[0], s_range[1], _N_S)
+    out.flags.writeable = False
+    return out
 
 
 def refine_rings(
@@ -94,7 +114,7 @@ def refine_rings(
     sign = np.where((normal * rel).sum(axis=2) < 0, -1.0, 1.0)
     normal *= sign[..., None]
     module = length[:, _PREV] / modules  # the ring across side k, in pixels
-    offs = np.linspace(s_range[0], s_range[1], _N_S) * module[..., None]  # (N, 4, S)
+    offs = _offsets((float(s_range[0]), float(s_range[1]))) * module[..., None]  # (N, 4, S)
     base = p[:, :, None, :] + _T[:, None] * d[:, :, None, :]  # (N, 4, T, 2)
     pts = base[:, :, :, None, :] + offs[:, :, None, :, None] * normal[:, :, None, None, :]
     vals = sample(gray, pts.reshape(-1, 2)).reshape(n, 4, _T.size, _N_S)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from oisac.link.refine import refine_rings
+from oisac.link.refine import refine_rings, ring_sides
 
 __all__ = ["settle_rings"]
 
@@ -37,7 +37,7 @@ def settle_rings(
     for _ in range(_MAX_PASSES):
         if not ok.all():
             return None
-        module = np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2).min() / modules
+        module = ring_sides(rings).min() / modules
         if moved < _SETTLED * module:
             return rings
         new, ok = refine_rings(gray, rings, modules, _SETTLE_RANGE)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from oisac.link.params import DetectorParams
+from oisac.link.refine import ring_sides
 
 __all__ = ["ring_window", "search_window"]
 
@@ -22,7 +23,7 @@ def ring_window(rings: np.ndarray, marker_modules: int, p: DetectorParams) -> tu
     """
     flat = rings.reshape(-1, 2)
     lo, hi = flat.min(axis=0), flat.max(axis=0)
-    module = float(np.linalg.norm(rings - np.roll(rings, 1, axis=1), axis=2).max())
+    module = float(ring_sides(rings).max())
     margin = p.follow_margin_modules * module / marker_modules + p.follow_margin_px
     return int(lo[0] - margin), int(lo[1] - margin), int(hi[0] + margin) + 1, int(hi[1] + margin) + 1
 
