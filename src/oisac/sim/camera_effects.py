@@ -15,7 +15,10 @@ import numpy.typing as npt
 
 from oisac.errors import InputError
 
-__all__ = ["CameraEffects", "CameraFrame"]
+__all__ = ["MAX_MOTION_BLUR_PX", "CameraEffects", "CameraFrame"]
+
+#: Longest motion blur a capture takes, camera px.
+MAX_MOTION_BLUR_PX = 50.0
 
 FloatArray = npt.NDArray[np.float64]
 ByteArray = npt.NDArray[np.uint8]
@@ -37,7 +40,7 @@ class CameraEffects:
     Attributes:
         defocus_sigma_px: Gaussian defocus std, camera px, in [0, 10]. On the panel this
             includes the renderer's own resampling blur (about 0.41 px).
-        motion_blur_px: Length of a linear motion blur, camera px, in [0, 50].
+        motion_blur_px: Length of a linear motion blur, camera px, in [0, ``MAX_MOTION_BLUR_PX``].
         motion_blur_angle: Image-plane direction of the motion blur, rad (0 = along +x).
         noise_sigma: Sensor noise std at mid-grey, grey levels, in [0, 50]. The variance grows
             linearly with the signal (shot noise): ``sigma**2 * (0.5 + I/256)``.
@@ -63,7 +66,7 @@ class CameraEffects:
     def __post_init__(self) -> None:
         ranges = {
             "defocus_sigma_px": (0.0, 10.0),
-            "motion_blur_px": (0.0, 50.0),
+            "motion_blur_px": (0.0, MAX_MOTION_BLUR_PX),
             "motion_blur_angle": (-math.inf, math.inf),
             "noise_sigma": (0.0, 50.0),
             "black_level": (0.0, 254.0),

@@ -26,6 +26,7 @@ from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.camera import CameraIntrinsics
 from oisac.sensing.geometry import Mount, RelativePose
 from oisac.sim.adversary import Adversary
+from oisac.sim.camera_effects import MAX_MOTION_BLUR_PX
 from oisac.sim.camera_model import CameraEffects
 from oisac.sim.display import Message
 from oisac.sim.robot import TiltedCamera, Trial
@@ -229,7 +230,7 @@ class Eye:
         blur = self.camera.intrinsics.fx * abs(yaw_rate) * sc.camera.exposure
         effects = CameraEffects(
             defocus_sigma_px=0.5,
-            motion_blur_px=min(blur, 60.0),
+            motion_blur_px=min(blur, MAX_MOTION_BLUR_PX),  # a faster turn smears no more
             motion_blur_angle=0.0,
             noise_sigma=2.0,
             jpeg_quality=90 if sc.camera.jpeg else None,
