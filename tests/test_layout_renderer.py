@@ -83,3 +83,17 @@ def test_render_into_buffer_and_static_parts_unchanged():
         r.render(Packet(0.1, 0.0, 1), out=np.zeros((10, 10), np.uint8))
     with pytest.raises(InputError, match="seq"):
         r.render(Packet(0.1, 0.0, None))
+
+
+@pytest.mark.parametrize("mode", ["paper", "default"])
+def test_the_data_area_is_scaled_as_opencv_nearest_does_to_the_bit(mode):
+    import cv2
+
+    from oisac.link.transmitter import _nearest
+
+    tx = FrameRenderer(mode=mode)
+    matrix = tx.data_matrix(Packet(0.3, -0.1, 7 if mode == "default" else None))
+    x0, y0, x1, y1 = (round(v) for v in tx.layout.data_rect_px)
+    for size in ((x1 - x0, y1 - y0), (x1 - x0 - 7, y1 - y0 + 3)):  # the layout's and an uneven one
+        expected = cv2.resize(matrix, size, interpolation=cv2.INTER_NEAREST)
+        assert np.array_equal(_nearest(matrix, size), expected)
