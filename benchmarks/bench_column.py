@@ -3,9 +3,10 @@
 Run:  python benchmarks/bench_column.py [--seconds 20] [--design leader|predecessor ...]
 
 Issue 11's goal: a 5-robot column (4 followers) takes at most 5x a 2-robot run (1 follower).
-The 2-robot run is the standard pair (predecessor-only: nothing to relay, so it decodes only the
-frames its control steps use). In the predecessor-plus-leader design every follower decodes every
-camera frame (30 a second), as a follower node on a robot does, to relay what it sees at once.
+Two 2-robot references: the standard pair (predecessor-only: nothing to relay, so it decodes only
+the frames its control steps use), and a 2-robot column of the same design. In the
+predecessor-plus-leader design every follower decodes every camera frame (30 a second), as a
+follower node on a robot does, to relay what it sees at once: its 2-robot column does too.
 CPU time of this process (OpenCV on one thread), so that other load on the machine does not count.
 """
 
@@ -41,14 +42,22 @@ def main() -> int:
     )
     base = _cpu(sc, 1, "predecessor")
     print(f"\n2 robots (the standard pair): {base:.1f} s, {base / sc.duration:.3f} s per simulated second\n")
-    print("| design | robots | followers | CPU time (s) | per simulated second (s) | against 2 robots |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| design | robots | followers | CPU time (s) | per simulated second (s) | against the standard pair "
+        "| against 2 robots of this design |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for design in args.design or ["predecessor", "leader"]:
-        for followers in (2, 3, 4):
-            cpu = _cpu(sc, followers, design)
-            per, ratio = cpu / sc.duration, cpu / base
-            row = f"| {design} | {followers + 1} | {followers} | {cpu:.1f} | {per:.3f} | {ratio:.2f}x |"
-            print(row, flush=True)
+        # a 2-robot column of the design: with relays its one follower decodes every frame too
+        own = base if design == "predecessor" else _cpu(sc, 1, design)
+        for followers in (1, 2, 3, 4):
+            cpu = own if followers == 1 else _cpu(sc, followers, design)
+            per = cpu / sc.duration
+            print(
+                f"| {design} | {followers + 1} | {followers} | {cpu:.1f} | {per:.3f} | {cpu / base:.2f}x "
+                f"| {cpu / own:.2f}x |",
+                flush=True,
+            )
     return 0
 
 
