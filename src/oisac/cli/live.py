@@ -149,8 +149,10 @@ def tx(
                 print(f"oisac tx: skipped: {err}", file=sys.stderr)
         done.set()
 
-    threading.Thread(target=feed, daemon=True).start()
+    # the blank frame first: queued after the thread starts, it could replace the first packet's
+    # frame (already queued by a fast feed) and stay on the screen
     window.show(renderer.static_frame)
+    threading.Thread(target=feed, daemon=True).start()
     window.run_until(lambda: done.is_set() and window.shown > 0)
     return 0
 
