@@ -202,16 +202,18 @@ OLD = {
 
 @pytest.mark.parametrize("follower", ["oisac", "ekf"])
 def test_ideal_robot_reproduces_the_old_log_bit_for_bit(geometric_sensor, follower):
-    # the follower as it was then: no cross-checks, no safety filter (and the log's later
-    # "trusted" column left out)
+    # the follower as it was then: no cross-checks, no safety filter, the paper's law, no
+    # camera-yaw learning (and the log's later "trusted" and "camera_yaw" columns left out)
     sc = _short_braking()
-    sc = sc.with_(follower=replace(sc.follower, crosscheck=False, safety=False))
+    old = {"crosscheck": False, "safety": False, "law": "paper", "learn_yaw": False}
+    sc = sc.with_(follower=replace(sc.follower, **old))
     # the EKF with the settings it had then (the untuned defaults)
     log = simulate(sc, follower, seed=3, robot=RobotModel.ideal(), ekf_settings=LeaderEkfSettings())
     digest, values = OLD[follower]
     for name, hexes in values.items():
         assert [log.rows[i][name].hex() for i in (10, 30, 50)] == hexes.split(",")
-    assert _digest([{k: v for k, v in r.items() if k != "trusted"} for r in log.rows]) == digest
+    later = ("trusted", "camera_yaw")
+    assert _digest([{k: v for k, v in r.items() if k not in later} for r in log.rows]) == digest
     assert log.robot == RobotModel.ideal()
 
 

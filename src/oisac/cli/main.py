@@ -356,6 +356,12 @@ def _parser() -> argparse.ArgumentParser:
         help="physical model (default turtlebot2)",
     )
     r.add_argument("--video", type=Path, help="MP4 of the follower's camera with detections")
+    r.add_argument(
+        "--no-calibration",
+        action="store_true",
+        help="skip the camera-yaw calibration drive (camera_yaw_drive, 20 s, the run's seed) that the oisac "
+        "and ekf followers drive first, as in the experiments",
+    )
     _add_layout(r, " for every screen of the run")
     r.add_argument(
         "--column-design",
@@ -428,6 +434,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 robot=args.robot,
                 layout=lay,
                 stop=args.stop,
+                calibrate=not args.no_calibration,
             )
         if args.command == "tune-ekf":
             return tune_ekf(args.out, args.workers, scheduler=args.scheduler)

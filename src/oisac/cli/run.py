@@ -171,6 +171,7 @@ def run(
     robot: str = "turtlebot2",
     layout: ScreenLayout | None = None,
     stop: str = "planned",
+    calibrate: bool = True,
 ) -> int:
     """Run one scenario (a TOML file, a built-in name or ``braking_v<v>``) and write its log.
 
@@ -180,11 +181,15 @@ def run(
     the poses, commands, packets, formation error and diagnostics; see :mod:`oisac.logs`,
     written as the run goes), and with ``video`` an MP4 of the follower's camera with the
     detected points drawn. ``layout`` is every screen's layout (None: the built-in one). The EKF follower
-    uses the tuned settings (``oisac tune-ekf``) and every camera frame. Prints the summary,
-    with the scenario's headline figure, as one line of JSON.
+    uses the tuned settings (``oisac tune-ekf``) and every camera frame. With ``calibrate``
+    the ``oisac`` and ``ekf`` followers first estimate their camera's yaw on the calibration
+    drive with the same seed, as in the experiments
+    (:mod:`oisac.experiments.camera_calibration`). Prints the summary, with the scenario's
+    headline figure, as one line of JSON.
     """
     out = out or sys.stdout
     from oisac.experiments import ekf_tuning as et
+    from oisac.experiments.camera_calibration import calibrated
     from oisac.experiments.report import write_log_csv
     from oisac.logs.draw import annotate
     from oisac.logs.mcap_log import McapLog
@@ -197,6 +202,8 @@ def run(
     if seed is not None:
         check_int(seed, "--seed", 0, MAX_SEED)
     sc = resolve_scenario(scenario, stop)
+    if calibrate:
+        sc = calibrated(sc, follower, sc.seed if seed is None else seed, models[robot]())
     ekf = et.tuned_ekf() if follower == "ekf" else None
     output_dir(out_dir)
     stem = f"{sc.name}_{follower}"  # names keep their dots (braking_v0.3_oisac.csv)

@@ -8,8 +8,9 @@ from typing import Any
 
 from oisac.control.column import ColumnParams
 from oisac.control.freshness import FreshnessParams
-from oisac.control.law import Gains, VelocityLimits
+from oisac.control.law import Gains, HeadingWeight, VelocityLimits
 from oisac.errors import InputError
+from oisac.estimation.camera_yaw import YawCalibrationParams
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.estimation.track import TrackParams
 
@@ -48,6 +49,15 @@ class FollowerConfig:
         authenticated: The link has a key: take the pose only from frames whose packet was
             accepted, so that a look-alike screen never becomes the pose measurement.
         gains: Control gains.
+        heading_weight: The law's heading weight near the set-point (our law); None: the
+            paper's law, all three rows weighed alike (:func:`~oisac.control.law.control_law`).
+        camera_yaw: The camera's yaw on the robot, rad, as a calibration drive estimated it
+            (:mod:`oisac.estimation.camera_yaw`); every pose measurement is turned back by it.
+        camera_yaw_weight: How many samples ``camera_yaw`` was estimated from (0: it is used
+            only until the follower's own estimate has ``yaw.min_samples`` samples).
+        learn_yaw: Keep estimating the camera's yaw while driving (from the leader's straight
+            stretches) and correct the poses by the estimate.
+        yaw: When a stretch of the leader's track counts as a sample of the yaw.
         limits: Velocity and acceleration limits.
         ekf: Noise settings of the EKF follower.
         crosscheck: Check sensing against communication (:mod:`oisac.control.sources`): each
@@ -83,6 +93,11 @@ class FollowerConfig:
     link_mode: str = "default"
     authenticated: bool = False
     gains: Gains = field(default_factory=Gains)
+    heading_weight: HeadingWeight | None = field(default_factory=HeadingWeight)
+    camera_yaw: float = 0.0
+    camera_yaw_weight: int = 0
+    learn_yaw: bool = True
+    yaw: YawCalibrationParams = field(default_factory=YawCalibrationParams)
     limits: VelocityLimits = field(default_factory=VelocityLimits)
     ekf: LeaderEkfSettings = field(default_factory=LeaderEkfSettings)
     crosscheck: bool = True
@@ -114,12 +129,22 @@ class FollowerConfig:
                 raise InputError(f"FollowerConfig.{name} must be a non-negative number, got {value!r}")
         if self.period <= 0:
             raise InputError("FollowerConfig.period must be positive")
+        yaw = self.camera_yaw
+        if not (isinstance(yaw, int | float) and math.isfinite(yaw) and abs(yaw) <= self.yaw.max_bias):
+            raise InputError(
+                f"FollowerConfig.camera_yaw must be an angle within {self.yaw.max_bias:.3f} rad, got {yaw!r}"
+            )
+        weight = self.camera_yaw_weight
+        if not isinstance(weight, int) or weight < 0:
+            raise InputError(f"FollowerConfig.camera_yaw_weight must be a whole number >= 0, got {weight!r}")
 
     @classmethod
     def paper(cls, **common: Any) -> FollowerConfig:
         """The paper's follower: paper link mode, closed-form pose, symmetric smoother, its gate.
 
-        As written in the paper, it has neither the cross-checks nor the safety filter.
+        As written in the paper, it has neither the cross-checks nor the safety filter, weighs
+        the law's three rows alike and learns no camera yaw (a ``camera_yaw`` from a
+        calibration may still be given to it).
 
         Args:
             common: Settings shared by all followers (period, hold_time, smoother, limits,
@@ -131,7 +156,7 @@ class FollowerConfig:
             InputError: ``common`` names a defining field.
         """
         fixed = {"kind", "link_mode", "estimator", "brake_decel", "predict", "gate", "crosscheck", "safety"}
-        fixed.add("plans")
+        fixed |= {"plans", "heading_weight", "learn_yaw"}
         clash = sorted(fixed & set(common))
         if clash:
             raise InputError(f"the paper follower fixes {', '.join(clash)}")
@@ -146,6 +171,8 @@ class FollowerConfig:
             crosscheck=False,
             safety=False,
             plans=False,
+            heading_weight=None,  # the paper's law
+            learn_yaw=False,  # the paper calibrates nothing on the move
             **common,
         )
 

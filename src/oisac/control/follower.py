@@ -45,6 +45,7 @@ from oisac.control.safety import SafetyFilter, SafetyParams
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.sources import Selected, SourceMonitor
 from oisac.core.kinematics import wrap_angle
+from oisac.estimation.camera_yaw import CameraYawEstimator
 from oisac.estimation.leader import LeaderEkf
 from oisac.estimation.track import OwnPath, compose
 from oisac.link.layout import ScreenLayout
@@ -118,6 +119,7 @@ class Follower:
         # a plan is due a link delay after its frame was shown; taking the delay at its longest
         # (a whole publication period, not half, after the render) errs early, never late
         self._plan = PlanLink(config.link_latency + 0.5 / max(config.leader_rate, 1e-3), lim.dv_max)
+        self.yaw = CameraYawEstimator(config.yaw, config.camera_yaw, config.camera_yaw_weight)
         self._clock = StepClock(config.freshness)
         self._packets = PacketFreshness(replace(config.freshness, counter_rate=config.leader_rate))
         self._coast: tuple[float, np.ndarray] | None = None  # (since, command) of a moving start
@@ -206,6 +208,8 @@ class Follower:
             future_frames=self.future_frames,
             clock_faults=self._clock.faults,
             safety_engaged=0 if self._safety is None else self._safety.engaged,
+            camera_yaw=self.yaw.estimate,
+            camera_yaw_samples=self.yaw.samples,
         )
         return out
 
@@ -233,6 +237,7 @@ class Follower:
         self._sources.reset()
         self._column.reset()
         self._plan.reset()
+        self.yaw.reset_window()
         if self._ekf is not None:
             self._ekf.reset()
         self.u_rx, self.fresh, self.target = None, False, np.zeros(2)
@@ -299,7 +304,9 @@ class Follower:
     def _take(self, t: float, got: Selected) -> None:
         """Use a frame's measurement at control time ``t``: its pose, and its packet if fresh."""
         cfg = self.config
-        self.s_meas, self._seen_stamp = got.pose, got.stamp
+        if cfg.learn_yaw:
+            self.yaw.add(got.stamp, compose(self._path.at(got.stamp), got.pose))
+        self.s_meas, self._seen_stamp = self.yaw.correct(got.pose), got.stamp
         self._last_seen = t
         self.fresh = True
         packet = got.packet
@@ -363,9 +370,9 @@ class Follower:
             # velocity as the camera sees it (standing, until a fit exists)
             lim = cfg.limits.velocity
             u_seen = np.zeros(2) if seen is None else np.clip(seen, -lim, lim)
-            target = control_law(self.s_meas, s_bar, u_seen, cfg.gains, cfg.limits)
+            target = control_law(self.s_meas, s_bar, u_seen, cfg.gains, cfg.limits, cfg.heading_weight)
         else:
-            target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits)
+            target = control_law(self.s_meas, s_bar, self.u_hat, cfg.gains, cfg.limits, cfg.heading_weight)
         if self._safety is not None and self.s_meas is not None:
             rel = self._leader_now(t, self.s_meas)
             target = self._safety.apply(target, rel)

@@ -19,6 +19,7 @@ import numpy as np
 
 from oisac.control.preview import PLAN_HORIZON
 from oisac.estimation.leader import LeaderEkfSettings
+from oisac.experiments.camera_calibration import calibrated
 from oisac.experiments.sweep import ResultStore, Sweep, Task, engine_for, task_key
 from oisac.sim.display import DisplayPipeline, DisplaySettings
 from oisac.sim.robot import RobotModel
@@ -192,6 +193,7 @@ Job = tuple[Scenario, str, LeaderEkfSettings | None, int]
 def run_job(args: Job, robot: RobotModel | None = None) -> RunLog:
     """One simulation of a job ``(scenario, follower, EKF settings or None, seed)``."""
     scenario, follower, ekf, seed = args
+    scenario = calibrated(scenario, follower, seed, robot)  # the trial's robot calibrates first
     # the EKF updates on every camera frame (the others act on the newest one per step)
     return simulate(
         scenario, follower, ekf_settings=ekf, seed=seed, robot=robot, all_frames=follower == "ekf"

@@ -124,7 +124,8 @@ def goals(m: dict[str, Any]) -> list[dict[str, Any]]:
     )
     rm = h["robot_model"]
     return [
-        {"goal": "circle (holdable set-point), oisac, after convergence: |eps_x|, |eps_y| <= 0.01 m and |eps_gamma| <= 0.02 rad",
+        {"goal": "circle (holdable set-point), oisac, after convergence: |eps_x|, |eps_y| <= 0.01 m and |eps_gamma| <= 0.02 rad "
+                 "(the trial's calibration errors, its camera yaw calibrated on a 20 s straight drive first)",
          "measured": f"{pos:.4f} m, {head:.4f} rad", "met": pos <= 0.01 and head <= 0.02},
         {"goal": f"braking: oisac's mean <= 0.04 m at every level 0.1-0.6 m/s (paper: 0.08 m); the stop planned and shown {PLAN_HORIZON:g} s ahead",
          "measured": num(worst, ".4f", " m (worst level)"), "met": worst is not None and worst <= 0.04},

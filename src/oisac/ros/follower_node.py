@@ -31,7 +31,10 @@ default ``odom``: the base's measured velocity for the cross-checks and the EKF;
 last command stands in), ``~leader_rate`` (the leader's publication rate, 20 Hz),
 ``~actuation_delay`` (0.17 s: from a command to the base moving; with the period, the safety
 filter's reaction time), ``~stamp_slack`` (0.05 s: how far an image's header stamp may lie
-after its arrival; later ones are refused as from the future) and ``~column_design``
+after its arrival; later ones are refused as from the future), ``~camera_yaw`` (rad, 0) and
+``~camera_yaw_weight`` (0): the camera's yaw from an earlier drive and how many samples it
+had, see :mod:`oisac.estimation.camera_yaw` (the node keeps estimating it on straight
+stretches: diagnostics ``camera_yaw``, ``camera_yaw_samples``) and ``~column_design``
 (``predecessor``, default, or ``leader``: in a column, publish on ``~relay``
 (std_msgs/Float32MultiArray ``[v, accel, age, hops]``, every period) what this follower knows of
 the column's leader, for its own screen node to relay, and let the relays of the robot ahead cap
@@ -134,6 +137,10 @@ class FollowerNode:
             # camera whose clock runs ahead by more has every frame refused (diagnostics:
             # future_frames); raise it for a networked camera without a synchronised clock
             "freshness": FreshnessParams(future_slack=float(rospy.get_param("~stamp_slack", 0.05))),
+            # the camera's yaw on the robot from an earlier drive (diagnostics: camera_yaw, the
+            # estimate the follower keeps refining on straight stretches, and camera_yaw_samples)
+            "camera_yaw": float(rospy.get_param("~camera_yaw", 0.0)),
+            "camera_yaw_weight": int(rospy.get_param("~camera_yaw_weight", 0)),
         }
         if kind != "paper":
             common["estimator"] = str(rospy.get_param("~estimator", "planar"))

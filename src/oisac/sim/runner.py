@@ -26,7 +26,7 @@ import numpy as np
 
 from oisac.control.column import ColumnParams
 from oisac.control.follower import Follower, FollowerConfig
-from oisac.control.law import VelocityLimits, formation_error
+from oisac.control.law import HeadingWeight, VelocityLimits, formation_error
 from oisac.control.visibility import check_visibility
 from oisac.core.kinematics import relative_pose
 from oisac.errors import InputError
@@ -59,6 +59,8 @@ class RunLog:
         robot: The physical robots the run used (latency, bases, slip, odometry, calibration).
         trial: What the run's seed drew from ``robot`` (calibration errors, slip, gyro bias,
             braking-instant shift, initial offset).
+        camera_yaw: The follower's camera-yaw estimate at the end of the run, rad.
+        camera_yaw_samples: How many samples of its own that estimate had.
     """
 
     scenario: Scenario
@@ -69,6 +71,8 @@ class RunLog:
     ekf_settings: LeaderEkfSettings | None = None
     robot: RobotModel | None = None
     trial: Trial | None = None
+    camera_yaw: float = 0.0
+    camera_yaw_samples: int = 0
 
     def column(self, name: str) -> np.ndarray:
         """One logged column as a float array."""
@@ -116,6 +120,7 @@ def _row(
         "packet": float(u_rx is not None),
         "visible": float(check_visibility(s_true).ok),
         "distance": float(np.hypot(*(leader[:2] - follower[:2]))),
+        "camera_yaw": brain.yaw.estimate,
     }
 
 
@@ -124,7 +129,7 @@ _ROW_ORDER = (
     *("x", "y", "gamma", "x_bar", "y_bar", "gamma_bar", "eps_x", "eps_y", "eps_gamma"),
     *("x_meas", "y_meas", "gamma_meas", "v_l", "omega_l", "v_l_cmd", "omega_l_cmd"),
     *("v_hat", "omega_hat", "v_rx", "omega_rx", "v_f_target", "omega_f_target", "v_f", "omega_f"),
-    *("markers", "trusted", "packet", "visible", "distance", "fault"),
+    *("markers", "trusted", "packet", "visible", "distance", "fault", "camera_yaw"),
 )
 
 
@@ -297,6 +302,7 @@ def _run(
     world.run(all_frames, on_row, frame_hook)
     for log, hop in zip(logs, world.hops, strict=True):
         log.display_delays = list(hop.ahead.delays)
+        log.camera_yaw, log.camera_yaw_samples = hop.brain.yaw.estimate, hop.brain.yaw.samples
     return logs
 
 
@@ -332,6 +338,10 @@ def _config(
             estimator=fs.estimator,
             crosscheck=fs.crosscheck,
             safety=fs.safety,
+            camera_yaw=fs.camera_yaw,
+            camera_yaw_weight=fs.camera_yaw_weight,
+            learn_yaw=fs.learn_yaw,
+            heading_weight=HeadingWeight() if fs.law == "weighted" else None,
             link_mode=fs.mode,
             ekf=ekf_settings,
             **common,

@@ -15,7 +15,9 @@ A scenario file (see ``scenarios/`` in the repository, or :func:`builtin_scenari
     s_bar = [0.75, 0.0, 0.5236]     # desired pose in F during the segment
 
     [display]                       # optional: f_pub (Hz), t_tx (s), queue_size
-    [follower]                      # optional: smoother, hold_time (s), estimator, mode, brake_decel
+    [follower]                      # optional: smoother, hold_time (s), estimator, mode, brake_decel,
+                                    # predict, crosscheck, safety, camera_yaw (rad),
+                                    # camera_yaw_weight, learn_yaw, law
     [camera]                        # optional: fps, jpeg (bool), shake (rad per m/s^2)
 
 Every value is checked; an error names the file, the field and the allowed range.
@@ -83,6 +85,12 @@ class FollowerSettings:
             test, sequence windows; see :mod:`oisac.control.sources`).
         safety: Cap the speed towards the leader by the measured gap
             (:mod:`oisac.control.safety`).
+        camera_yaw: The camera's yaw as a calibration drive estimated it, rad
+            (:mod:`oisac.estimation.camera_yaw`; the paper's follower takes none).
+        camera_yaw_weight: How many samples that estimate was drawn from.
+        learn_yaw: Keep estimating the camera's yaw while driving.
+        law: ``"weighted"`` (ours: the heading row's weight falls near the set-point,
+            :class:`oisac.control.law.HeadingWeight`) or ``"paper"`` (all rows alike).
     """
 
     smoother: bool = True
@@ -93,6 +101,10 @@ class FollowerSettings:
     predict: bool = True
     crosscheck: bool = True
     safety: bool = True
+    camera_yaw: float = 0.0
+    camera_yaw_weight: int = 0
+    learn_yaw: bool = True
+    law: str = "weighted"
 
 
 @dataclass(frozen=True)
@@ -114,6 +126,8 @@ class CameraSettings:
 
 
 STARTS = ("rest", "formation")
+#: The follower's control laws (:attr:`FollowerSettings.law`).
+LAWS = ("weighted", "paper")
 #: Longest scenario name (it names the run's files: ``<name>_<follower>.csv``).
 MAX_NAME_CHARS = 100
 _NAME = re.compile(rf"[A-Za-z0-9_-][A-Za-z0-9._-]{{0,{MAX_NAME_CHARS - 1}}}")
@@ -363,6 +377,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     fol = top.sub("follower")
     fol.check_keys(
         {"smoother", "hold_time", "estimator", "mode", "brake_decel", "predict", "crosscheck", "safety"}
+        | {"camera_yaw", "camera_yaw_weight", "learn_yaw", "law"}
     )
     cam = top.sub("camera")
     cam.check_keys({"fps", "jpeg", "shake", "exposure"})
@@ -388,6 +403,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             predict=fol.boolean("predict", True),
             crosscheck=fol.boolean("crosscheck", True),
             safety=fol.boolean("safety", True),
+            camera_yaw=fol.number("camera_yaw", 0.0, -0.07, 0.07),
+            camera_yaw_weight=fol.integer("camera_yaw_weight", 0, 0, 10**6),
+            learn_yaw=fol.boolean("learn_yaw", True),
+            law=fol.choice("law", "weighted", LAWS),
         ),
         camera=CameraSettings(
             fps=cam.number("fps", 30.0, 1.0, 240.0),

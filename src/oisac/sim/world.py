@@ -224,7 +224,7 @@ class World:
         self.pipe_t0 = PIPE_T0
         shown = [self.u_lcmd]
         for hop in self.hops:
-            hop.u_cmd = control_law(s0, s0, ahead_u, cfg.gains, self.limits)
+            hop.u_cmd = control_law(s0, s0, ahead_u, cfg.gains, self.limits, cfg.heading_weight)
             start_moving(hop.base, hop.u_cmd)
             hop.u_base = hop.base.body.copy()
             hop.brain.start_moving(hop.u_cmd)
