@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from oisac.link.edges import index_pairs
 from oisac.link.params import DetectorParams
 
 if TYPE_CHECKING:
@@ -71,20 +72,24 @@ def facing_short_edges(
     counters["edge_pairs"] = counters.get("edge_pairs", 0) + n * (n - 1) // 2
     if n < 2:
         return np.zeros((0, 4), dtype=np.intp)
-    a, b = np.triu_indices(n, 1)
+    a, b = index_pairs(n)
     i, j, k, m = edges[a, 0], edges[a, 1], edges[b, 0], edges[b, 1]
-    u, w = centres[j] - centres[i], centres[m] - centres[k]
-    lu, lw = np.hypot(*u.T), np.hypot(*w.T)
+    # coordinates one at a time (1-D gathers), in the same arithmetic as on (P, 2) rows
+    x, y = np.ascontiguousarray(centres[:, 0]), np.ascontiguousarray(centres[:, 1])
+    ux, uy, wx, wy = x[j] - x[i], y[j] - y[i], x[m] - x[k], y[m] - y[k]
+    lu, lw = np.hypot(ux, uy), np.hypot(wx, wy)
     r = params.edge_ratio
     ok = (i != k) & (i != m) & (j != k) & (j != m)
     ok &= (lw > lu / r) & (lw < lu * r)
-    ok &= np.abs((u * w).sum(axis=1)) >= params.edge_cos * lu * lw  # directions alike
-    gap = np.hypot(*(0.5 * (centres[k] + centres[m] - centres[i] - centres[j])).T) / (0.5 * (lu + lw))
+    ok &= np.abs(ux * wx + uy * wy) >= params.edge_cos * lu * lw  # directions alike
+    gx, gy = 0.5 * (x[k] + x[m] - x[i] - x[j]), 0.5 * (y[k] + y[m] - y[i] - y[j])
+    gap = np.hypot(gx, gy) / (0.5 * (lu + lw))
     ok &= (params.edge_gap[0] < gap) & (gap < params.edge_gap[1])
-    s = np.stack([sizes[i], sizes[j], sizes[k], sizes[m]], axis=1)
-    ok &= s.max(axis=1) <= r * s.min(axis=1)
-    out = np.stack([i, j, k, m], axis=1)[ok][: params.max_screen_pairs]
-    return np.asarray(out, dtype=np.intp)
+    si, sj, sk, sm = sizes[i], sizes[j], sizes[k], sizes[m]
+    largest = np.maximum(np.maximum(si, sj), np.maximum(sk, sm))
+    ok &= largest <= r * np.minimum(np.minimum(si, sj), np.minimum(sk, sm))
+    keep = np.flatnonzero(ok)[: params.max_screen_pairs]
+    return np.stack([i[keep], j[keep], k[keep], m[keep]], axis=1).astype(np.intp, copy=False)
 
 
 def marker_ids(centres: np.ndarray, sizes: np.ndarray, tolerance: float) -> np.ndarray:

@@ -66,8 +66,13 @@ class CopyDecoder:
         reason = "no contrast in the data matrix"
         best_contrast = 0.0
         seen: list[np.ndarray] = []
-        for means, least, plain in self._attempts(cell_means):
+        for means, least, plain in self._attempts(cell_means, budget):
             t = time.perf_counter()
+            if budget[0] <= 0:  # no decoding left: only the spread of a plain read counts
+                if plain:
+                    best_contrast = max(best_contrast, self.modem.spread(means))
+                    timings["demodulate"] = timings.get("demodulate", 0.0) + time.perf_counter() - t
+                continue
             bits, confidence, contrast = self.modem.demodulate(means)
             timings["demodulate"] = timings.get("demodulate", 0.0) + time.perf_counter() - t
             if plain:  # grey levels; a re-read blend's spread is in class spreads
@@ -98,16 +103,20 @@ class CopyDecoder:
     def last_cells(self, cells: np.ndarray | None) -> None:
         self._older = cells
 
-    def _attempts(self, cell_means: np.ndarray) -> Iterator[tuple[np.ndarray, float, bool]]:
+    def _attempts(
+        self, cell_means: np.ndarray, budget: list[int]
+    ) -> Iterator[tuple[np.ndarray, float, bool]]:
         """Cell values to demodulate, each with its least spread and whether it is a plain read.
 
-        The copies averaged and each alone; then, if a packet was decoded before, the same
-        re-read as the newer frame of a blend of that packet and the next.
+        The copies averaged and each alone; then, if a packet was decoded before and
+        ``budget`` (read when they are due) has decodings left, the same re-read as the newer
+        frame of a blend of that packet and the next (their spread is not reported, so without
+        a decoding left they are not computed).
         """
         copies = cell_means.reshape(self.layout.copies, -1)
         for means in [copies.mean(axis=0), *copies] if len(copies) > 1 else [copies[0]]:
             yield means, MIN_CELL_CONTRAST, True
-        if self._older is None:
+        if self._older is None or budget[0] <= 0:
             return
         z = unmix(cell_means, self._older, self._bands).reshape(self.layout.copies, -1)
         for means in [z.mean(axis=0), *z] if len(z) > 1 else [z[0]]:

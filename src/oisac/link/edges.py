@@ -8,6 +8,8 @@ and bar at their own fractions of the line (:meth:`~oisac.link.layout.ScreenLayo
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from oisac.link.layout import ScreenLayout
@@ -15,7 +17,31 @@ from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
 from oisac.link.results import MarkerCandidate
 
-__all__ = ["pair_kinds"]
+__all__ = ["index_pairs", "pair_kinds"]
+
+_NO_QUAD = np.full((4, 2), np.nan)  # the corners of a candidate without any
+
+
+@functools.lru_cache(maxsize=16)
+def index_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, kept (read-only): every pair of ``n`` items once."""
+    ii, jj = np.triu_indices(n, 1)
+    ii.flags.writeable = jj.flags.writeable = False
+    return ii, jj
+
+
+@functools.lru_cache(maxsize=8)
+def _short_template(layout: ScreenLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A short edge's template, kept (read-only): fractions, white and black columns, step signs.
+
+    As ``layout.edge_template(horizontal=False)``, with the column indices and the sign of each
+    step from one sample to the next that :func:`_on_template` needs.
+    """
+    fractions, white = layout.edge_template(horizontal=False)
+    out = (fractions, np.flatnonzero(white), np.flatnonzero(~white), np.where(white[1:], 1.0, -1.0))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _count_white_runs(profile: np.ndarray, params: DetectorParams = DEFAULT_PARAMS) -> int:
@@ -56,15 +82,18 @@ def pair_kinds(
         return kinds
     centres = np.array([c.centre for c in cands])
     sizes = np.array([c.size for c in cands])
-    ii, jj = np.triu_indices(len(cands), 1)
+    ii, jj = index_pairs(len(cands))
     ratio = sizes[ii] / sizes[jj]
-    dist = np.hypot(*(centres[jj] - centres[ii]).T)
+    x, y = centres[:, 0], centres[:, 1]
+    dx, dy = x[jj] - x[ii], y[jj] - y[ii]
+    dist = np.hypot(dx, dy)
     mean_size = 0.5 * (sizes[ii] + sizes[jj])
     # neighbours are at least a marker apart (the default layout's short edges: 1.6 sizes, less
     # when a bright screen blooms and the outer contours grow)
     lo, hi = params.pair_size_ratio
     near = (lo < ratio) & (ratio < hi)
     near &= (params.min_pair_gap * mean_size < dist) & (dist < params.max_pair_gap * mean_size)
+    near = np.flatnonzero(near)
     ii, jj, dist = ii[near], jj[near], dist[near]
     if ii.size == 0:
         return kinds
@@ -72,13 +101,13 @@ def pair_kinds(
         # a short edge is as long as the layout says in its markers' own extent along it (a
         # wall of look-alikes repeats its pattern two rows on); then it must show the
         # template's rings and bars in place (a few runs tell little)
-        ratio = dist / _extent_along(cands, sizes, centres[jj] - centres[ii], ii, jj)
-        fit = (params.short_edge_extent[0] < ratio) & (ratio < params.short_edge_extent[1])
+        ratio = dist / _extent_along(cands, sizes, dx[near], dy[near], dist, ii, jj)
+        fit = np.flatnonzero((params.short_edge_extent[0] < ratio) & (ratio < params.short_edge_extent[1]))
         ii, jj = ii[fit], jj[fit]
         if ii.size == 0:
             return kinds
         on = _on_template(gray, centres[ii], centres[jj], layout, params)
-        return {(i, j): layout.stripes_short for i, j in zip(ii[on].tolist(), jj[on].tolist(), strict=True)}
+        return dict.fromkeys(zip(ii[on].tolist(), jj[on].tolist(), strict=True), layout.stripes_short)
     # every profile (two samples a pixel) in one sampling call
     counts = (2 * dist).astype(np.intp) + 1
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -94,20 +123,26 @@ def pair_kinds(
 
 
 def _extent_along(
-    cands: list[MarkerCandidate], sizes: np.ndarray, direction: np.ndarray, ii: np.ndarray, jj: np.ndarray
+    cands: list[MarkerCandidate],
+    sizes: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    length: np.ndarray,
+    ii: np.ndarray,
+    jj: np.ndarray,
 ) -> np.ndarray:
     """(P,) mean extent of the two markers of each pair along the line joining them, pixels.
 
     From each candidate's outer corners; its size (square root of the area) where it has none.
+    ``dx``, ``dy`` and ``length`` are each pair's centre-to-centre vector and its length.
     """
-    quads = np.full((len(cands), 4, 2), np.nan)
-    for n, c in enumerate(cands):
-        if c.quad is not None:
-            quads[n] = c.quad
-    u = direction / np.maximum(np.hypot(*direction.T), 1e-9)[:, None]
+    quads = np.array([_NO_QUAD if c.quad is None else c.quad for c in cands])  # (N, 4, 2)
+    qx, qy = quads[..., 0], quads[..., 1]
+    safe = np.maximum(length, 1e-9)
+    ux, uy = (dx / safe)[:, None], (dy / safe)[:, None]
     total = np.zeros(len(ii))
     for idx in (ii, jj):
-        proj = np.einsum("pkj,pj->pk", quads[idx], u)
+        proj = qx[idx] * ux + qy[idx] * uy  # (P, 4) corners along the line
         extent = proj.max(axis=1) - proj.min(axis=1)
         total += np.where(np.isnan(extent), sizes[idx], extent)
     return np.asarray(0.5 * total)
@@ -122,11 +157,10 @@ def _on_template(
     axis, so its rings, gaps and bars sit at the layout's own fractions of the line; at most
     one neighbouring pair of samples may be out of order.
     """
-    fractions, white = layout.edge_template(horizontal=False)
+    fractions, white, black, sign = _short_template(layout)
     pts = start[:, None, :] + fractions[None, :, None] * (end - start)[:, None, :]
     values = sample(gray, pts.reshape(-1, 2)).reshape(len(start), -1)
-    sign = np.where(white[1:], 1.0, -1.0)
     wrong = ((np.diff(values, axis=1) * sign) <= 0).sum(axis=1)
-    spread = values[:, white].mean(axis=1) - values[:, ~white].mean(axis=1)
+    spread = values[:, white].mean(axis=1) - values[:, black].mean(axis=1)
     ok = (wrong <= params.template_misses) & (spread >= params.template_contrast)
     return np.asarray(ok, dtype=bool)

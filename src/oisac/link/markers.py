@@ -112,19 +112,25 @@ def _examine(
     centres, solid = _centroids([contours[k] for k in cores.tolist()])
     centres += off
     sizes = (scale * np.sqrt(areas)).tolist()
-    for n, i in enumerate(picked.tolist()):
-        hull = cv2.convexHull(contours[i])
-        if not solid[n] or areas[n] < p.min_convexity * cv2.contourArea(hull):
+    # Python scalars and row views: numpy scalar indexing costs more than the OpenCV calls
+    rows = zip(picked.tolist(), solid.tolist(), areas.tolist(), depth.tolist(), sizes, centres, strict=True)
+    convexity, epsilon = p.min_convexity, p.quad_epsilon
+    for i, has_area, area, nest, size, centre in rows:
+        if not has_area:
             continue
-        quad = cv2.approxPolyDP(hull, p.quad_epsilon * cv2.arcLength(hull, True), True)
+        hull = cv2.convexHull(contours[i])
+        if area < convexity * cv2.contourArea(hull):
+            continue
+        quad = cv2.approxPolyDP(hull, epsilon * cv2.arcLength(hull, True), True)
         corners = None
         if len(quad) == 4:
-            corners = quad.reshape(4, 2).astype(np.float64)
             if scale != 1.0:
+                corners = quad.reshape(4, 2).astype(np.float64)
                 mid = corners.mean(axis=0)
-                corners = mid + scale * (corners - mid)
-            corners += off
-        found.append((int(depth[n]), MarkerCandidate(centre=centres[n], size=sizes[n], quad=corners)))
+                corners = mid + scale * (corners - mid) + off
+            else:
+                corners = quad.reshape(4, 2) + off  # (int32 + float64: exact, as astype then +=)
+        found.append((nest, MarkerCandidate(centre=centre, size=size, quad=corners)))
     return found
 
 
@@ -149,19 +155,32 @@ def _nests(
         ``(picked, core, areas, depth)``: indices to examine, outermost of each nest first,
         then by size; and for every contour its core contour, area and depth in its nest.
     """
-    areas = np.zeros(len(contours))
+    n = len(contours)
+    areas = np.zeros(n)
+    boxes = np.zeros((n, 2))
     need = np.flatnonzero(_in_deep_nests(parent))
+    ok = np.zeros(n, dtype=bool)
     if need.size:
-        areas[need] = _contour_areas([contours[i] for i in need.tolist()])
-    hole = _largest_children(parent, areas)
-    core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
-    ok = (areas >= p.min_area_px) & (core >= 0)
-    ratio_hole = areas[hole] / np.maximum(areas, 1e-9)
-    ratio_core = areas[core] / np.maximum(areas, 1e-9)
-    ok &= (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
-    ok &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
-    boxes = np.zeros((len(contours), 2))
-    boxes[ok] = _box_centres([contours[i] for i in np.flatnonzero(ok).tolist()])
+        # one set of polygons for the areas and for the box centres of those that pass
+        x, y, nxt, starts = polygons([contours[i] for i in need.tolist()])
+        areas[need] = 0.5 * np.abs(np.add.reduceat(x * y[nxt] - x[nxt] * y, starts))
+        hole = _largest_children(parent, areas)
+        core = np.where(hole >= 0, hole[np.maximum(hole, 0)], -1)
+        # (only contours with an area can pass: the ratios of those alone)
+        at = np.flatnonzero((areas[need] >= p.min_area_px) & (core[need] >= 0))
+        idx = need[at]
+        outer = np.maximum(areas[idx], 1e-9)
+        ratio_hole = areas[hole[idx]] / outer
+        ratio_core = areas[core[idx]] / outer
+        good = (p.hole_ratio[0] < ratio_hole) & (ratio_hole < p.hole_ratio[1])
+        good &= (p.core_ratio[0] < ratio_core) & (ratio_core < p.core_ratio[1])
+        at, idx = at[good], idx[good]
+        ok[idx] = True
+        if idx.size:  # centres of their bounding boxes
+            boxes[idx, 0] = 0.5 * (np.minimum.reduceat(x, starts)[at] + np.maximum.reduceat(x, starts)[at])
+            boxes[idx, 1] = 0.5 * (np.minimum.reduceat(y, starts)[at] + np.maximum.reduceat(y, starts)[at])
+    else:
+        core = np.full(n, -1, dtype=np.intp)
     depth = _nest_depth(boxes, parent, ok, areas, p.nest_centre_tolerance)
     ok &= depth < p.max_per_nest
     picked = np.flatnonzero(ok)
@@ -274,19 +293,6 @@ def _nest_depth(
         depth = np.where(jump >= 0, depth + depth[j], depth)
         jump = np.where(jump >= 0, jump[j], -1)
     return depth
-
-
-def _box_centres(contours: Sequence[np.ndarray]) -> np.ndarray:
-    """(N, 2) centres of the contours' bounding boxes."""
-    if len(contours) == 0:
-        return np.zeros((0, 2))
-    lengths = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.zeros(len(contours), dtype=np.intp)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
-    return np.asarray(0.5 * (lo + hi), dtype=np.float64)
 
 
 def _centroids(contours: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -78,6 +78,18 @@ class CellModem:
             of each byte (distance of its least certain cell from the threshold, in units of
             the white-black spread), and the spread itself in intensity units.
         """
+        s, thr, spread = self._sharpened(samples)
+        cells = (s > thr).astype(np.uint8)
+        bits = cells[self._cell_of_bit] ^ self._whitening
+        margin = np.abs(s[self._cell_of_bit] - thr) / max(spread, 1e-9)
+        return bits, margin.reshape(-1, 8).min(axis=1), spread
+
+    def spread(self, samples: np.ndarray) -> float:
+        """The white-black spread :meth:`demodulate` would report for ``samples``, alone."""
+        return self._sharpened(samples)[2]
+
+    def _sharpened(self, samples: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """The samples after the blur equaliser, their threshold and white-black spread."""
         s = np.asarray(samples, dtype=np.float64).ravel()
         if s.size != self.n_bits:
             raise InputError(f"CellModem needs {self.n_bits} samples, got {s.size}")
@@ -89,10 +101,7 @@ class CellModem:
             around = 0.25 * (grid[:-2, 1:-1] + grid[2:, 1:-1] + grid[1:-1, :-2] + grid[1:-1, 2:])
             s = s + self.sharpen * (s - around.ravel())
             thr, spread, _ = _two_means(s)
-        cells = (s > thr).astype(np.uint8)
-        bits = cells[self._cell_of_bit] ^ self._whitening
-        margin = np.abs(s[self._cell_of_bit] - thr) / max(spread, 1e-9)
-        return bits, margin.reshape(-1, 8).min(axis=1), spread
+        return s, thr, spread
 
 
 #: Least spread of a class's two clusters, as a fraction of the full white-black span, to split it.
