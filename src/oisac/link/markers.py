@@ -38,6 +38,7 @@ def find_candidates(
     counters: dict[str, int] | None = None,
     low_contrast: bool = False,
     modules: int | None = None,
+    focus: np.ndarray | None = None,
 ) -> list[MarkerCandidate]:
     """Nested-square candidates in a grey image.
 
@@ -60,6 +61,8 @@ def find_candidates(
         modules: With ``low_contrast``, the layout's marker side in modules: markers whose
             outer ring merged with a neighbour are found from their black ring too
             (:func:`~oisac.link.holes.hole_nests`).
+        focus: Where the candidates over the cap gather, full-image pixels; None for the
+            region's own :func:`focus_point` of ``rotation``.
 
     Returns:
         Candidates in full-image pixel coordinates, largest first, at most
@@ -70,7 +73,8 @@ def find_candidates(
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
-    focus = focus_point(gray.shape, offset, rotation)
+    if focus is None:
+        focus = focus_point(gray.shape, offset, rotation)
     parent = hierarchy[0][:, 3]
     picked, core, areas, depth = _nests(contours, parent, p, focus, offset)
     work: dict[str, int] = counters if counters is not None else {}

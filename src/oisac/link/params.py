@@ -117,6 +117,14 @@ class DetectorParams:
     """Two candidates are one nest when their centres are closer than this many outer sizes."""
     max_candidates: int = 64
     """Candidates kept per pass: the largest half, the rest rotated across frames."""
+    clutter_window: float = 0.65
+    """Degraded mode (the last cold search had a pass over ``max_candidates``): the image is
+    searched in a window of this fraction of its width and height (0.42 of its area) around
+    the point the candidates over the cap gather at, which moves over the image from frame to
+    frame, not in full (an audit still searches it all). Over the cap, a full pass keeps the
+    candidates nearest that point anyway; the window only drops the largest quarter kept from
+    elsewhere and the contours there, which a wall of look-alikes has by the thousand (2,100,
+    3 ms of tracing, the largest cost of such an image). 1 searches the whole image."""
 
     # --- edges between candidates ---
     min_pair_gap: float = 1.0
@@ -258,6 +266,8 @@ class DetectorParams:
                 raise InputError(
                     f"DetectorParams.low_contrast_fractions must hold positive integers, got {f!r}"
                 )
+        if not 0.0 < self.clutter_window <= 1.0:
+            raise InputError(f"DetectorParams.clutter_window must be in (0, 1], got {self.clutter_window!r}")
         if self.max_candidates < 4:
             raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
 

@@ -33,7 +33,7 @@ from oisac.link.decoding import MatrixDecoder
 from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
 from oisac.link.low_turns import LowContrastTurns
-from oisac.link.markers import MarkerCandidate, find_candidates, screen_indices, stripe_score
+from oisac.link.markers import MarkerCandidate, find_candidates, focus_point, screen_indices, stripe_score
 from oisac.link.memory import FailedScreens
 from oisac.link.packet import Mode, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
@@ -42,7 +42,7 @@ from oisac.link.refine import diagonal_centres, ring_sides
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
 from oisac.link.scoring import homographies
-from oisac.link.windows import ring_window, search_window
+from oisac.link.windows import clutter_window, ring_window, search_window
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 
@@ -338,13 +338,15 @@ class Receiver:
                 (max(p.min_block_near, (width // p.block_fraction_near) | 1), False),
                 (max(p.min_block_far, (width // p.block_fraction_far) | 1), False),
             ]
-            if self._cluttered:  # degraded mode: one pass per image, in turn
+            degraded = self._cluttered
+            if degraded:  # degraded mode: one pass per image, in turn, in a window
                 passes = [passes[self._frame % 2]]
             elif self._low_passes:  # then, if nothing decoded, low-contrast passes in turn
                 due = self._low_turns.due(self._frame)
                 passes += [(max(p.min_block_far, (width // f) | 1), True) for f in due]
             self._cluttered = False
         else:
+            degraded = False
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
             if min(roi.shape[:2]) < p.min_window_px:
@@ -358,8 +360,15 @@ class Receiver:
                 return
             t = time.perf_counter()
             rotation = standard * self._frame + n  # each pass and frame gathers elsewhere
+            focus = None
+            if degraded and not state.audit and p.clutter_window < 1.0:
+                # the candidates over the cap gather at the focus: search around it only
+                focus = focus_point(gray.shape, (0, 0), rotation)
+                x0, y0, x1, y1 = clutter_window(gray.shape, focus, p)
+                roi = gray[y0:y1, x0:x1]
+                state.counters["clutter_window"] = 1
             cands = find_candidates(
-                roi, block, (x0, y0), p, rotation, state.counters, low, self.layout.marker_modules
+                roi, block, (x0, y0), p, rotation, state.counters, low, self.layout.marker_modules, focus
             )
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             state.counters["low_passes"] = state.counters.get("low_passes", 0) + int(low)

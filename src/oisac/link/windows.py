@@ -7,7 +7,7 @@ import numpy as np
 from oisac.link.params import DetectorParams
 from oisac.link.refine import ring_sides
 
-__all__ = ["ring_window", "search_window"]
+__all__ = ["clutter_window", "ring_window", "search_window"]
 
 
 def ring_window(rings: np.ndarray, marker_modules: int, p: DetectorParams) -> tuple[int, int, int, int]:
@@ -47,3 +47,17 @@ def search_window(
     x1 = min(int(hi[0] + margin) + 1, shape[1])
     y1 = min(int(hi[1] + margin) + 1, shape[0])
     return x0, y0, x1, y1
+
+
+def clutter_window(shape: tuple[int, ...], focus: np.ndarray, p: DetectorParams) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)``: the part of an image of ``shape`` a degraded-mode search covers.
+
+    ``p.clutter_window`` of the image's width and height, centred on ``focus`` (where the
+    candidates over the cap gather) and shifted to lie inside the image.
+    """
+    height, width = shape[0], shape[1]
+    w = min(width, max(1, round(p.clutter_window * width)))
+    h = min(height, max(1, round(p.clutter_window * height)))
+    x0 = min(max(int(round(float(focus[0]) - w / 2)), 0), width - w)
+    y0 = min(max(int(round(float(focus[1]) - h / 2)), 0), height - h)
+    return x0, y0, x0 + w, y0 + h
