@@ -122,3 +122,20 @@ def test_oisac_run_takes_a_layout_file_for_every_screen_of_the_run(tmp_path, cap
     assert Receiver(three).receive(images[-1]).status == "ok"
     assert Receiver(ScreenLayout()).receive(images[-1]).status == "bad_packet"
     assert log.column("eps_x")[-1] == pytest.approx(0.0, abs=0.05)  # and it follows on them
+
+
+def test_standing_deviation_removes_each_segments_median():
+    from oisac.experiments.column import SETTLE_S, standing_deviation
+    from oisac.sim.runner import RunLog
+
+    sc = braking_scenario(0.3)  # segments: 4 s driving, 4 s stopped
+    log = RunLog(sc, "oisac")
+    for k in range(80):
+        t = 0.1 * k
+        # a standing offset of 0.02 m in x (a mounting error), a 0.05 m bump at 5 s
+        ex = 0.02 + (0.05 if 5.0 <= t < 5.3 else 0.0) + (0.01 if t >= 4.0 else 0.0)
+        log.rows.append({"t": t, "eps_x": ex, "eps_y": -0.003})
+    dev = standing_deviation(log)
+    assert dev.shape == (80 - round(SETTLE_S / 0.1), 2)
+    np.testing.assert_allclose(dev[:, 1], 0.0, atol=1e-12)
+    assert np.nanmax(np.abs(dev[:, 0])) == pytest.approx(0.05)  # the bump, not the offsets

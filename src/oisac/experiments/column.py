@@ -144,13 +144,44 @@ def column_braking(
     return out
 
 
+def standing_deviation(log: RunLog) -> np.ndarray:
+    """``(eps_x, eps_y)`` less the robot's standing offset: the median of each leader segment (m).
+
+    A robot's calibration errors (mounting, focal length, principal point) hold it at an offset
+    of its own, which does not travel down the column; what a manoeuvre adds to it does. Rows
+    before ``SETTLE_S`` count neither for the medians nor after.
+    """
+    t = log.column("t")
+    eps = np.stack([log.column("eps_x"), log.column("eps_y")], axis=1)
+    out = np.full_like(eps, np.nan)
+    start = 0.0
+    segments = log.scenario.segments
+    for k, seg in enumerate(segments):
+        end = math.inf if k == len(segments) - 1 else start + seg.duration
+        sel = (t >= max(start, SETTLE_S)) & (t < end)
+        if sel.any():
+            out[sel] = eps[sel] - np.median(eps[sel], axis=0)
+        start = end
+    return out[t >= SETTLE_S]
+
+
+def _ratios(values: list[float]) -> list[float]:
+    return [b / a if a > 0 else math.inf for a, b in itertools.pairwise(values)]
+
+
 def column_summary(case: ColumnCase, logs: list[RunLog]) -> dict[str, Any]:
-    """Per-follower errors and the string-stability ratios of one column run (ground truth)."""
+    """Per-follower errors and the string-stability ratios of one column run (ground truth).
+
+    ``string_ratios`` divide the peak formation errors, standing offsets included;
+    ``deviation_ratios`` the peaks of the errors less each robot's standing offset
+    (:func:`standing_deviation`), which is what a manoeuvre adds as it travels down the column.
+    """
     rows = []
     for i, log in enumerate(logs):
         after = log.column("t") >= SETTLE_S
         ex, ey = np.abs(log.column("eps_x"))[after], np.abs(log.column("eps_y"))[after]
         err = np.hypot(ex, ey)
+        dev = standing_deviation(log)
         rows.append(
             {
                 "index": i + 1,
@@ -158,16 +189,20 @@ def column_summary(case: ColumnCase, logs: list[RunLog]) -> dict[str, Any]:
                 "eps_y_max_abs": float(ey.max()),
                 "peak_m": float(err.max()),
                 "rms_m": float(np.sqrt(np.mean(err**2))),
+                "peak_deviation_m": float(np.nanmax(np.hypot(dev[:, 0], dev[:, 1]))),
                 "braking_m": braking_distance(log) if case.braking else math.nan,
                 "min_gap_m": float(log.column("distance").min()),
             }
         )
-    ratios = [b["peak_m"] / a["peak_m"] if a["peak_m"] > 0 else math.inf for a, b in itertools.pairwise(rows)]
+    ratios = _ratios([r["peak_m"] for r in rows])
+    deviations = _ratios([r["peak_deviation_m"] for r in rows])
     return {
         "case": case.name,
         "followers": rows,
         "string_ratios": ratios,
         "string_ratio_max": max(ratios) if ratios else math.nan,
+        "deviation_ratios": deviations,
+        "deviation_ratio_max": max(deviations) if deviations else math.nan,
         "min_gap_m": min(r["min_gap_m"] for r in rows),
     }
 
@@ -183,14 +218,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     for case, design in itertools.product(COLUMNS, args.design or list(DESIGNS)):
         out = column_summary(case, run_case(case, args.seed, design))
         worst, closest = out["string_ratio_max"], out["min_gap_m"]
-        print(f"\n{case.name}, {design}: string ratio max {worst:.2f}, closest {closest:.3f} m\n")
-        print("| follower | peak error (m) | RMS (m) | braking (m) | closest (m) | ratio to the one ahead |")
-        print("|---|---|---|---|---|---|")
+        dev = out["deviation_ratio_max"]
+        print(
+            f"\n{case.name}, {design}: string ratio max {worst:.2f} (of deviations {dev:.2f}), "
+            f"closest {closest:.3f} m\n"
+        )
+        print(
+            "| follower | peak error (m) | RMS (m) | peak deviation from its offset (m) | braking (m) "
+            "| closest (m) | ratio to the one ahead | of deviations |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
         for k, r in enumerate(out["followers"]):
             ratio = "-" if k == 0 else f"{out['string_ratios'][k - 1]:.2f}"
+            dratio = "-" if k == 0 else f"{out['deviation_ratios'][k - 1]:.2f}"
             print(
-                f"| {r['index']} | {r['peak_m']:.3f} | {r['rms_m']:.3f} | {r['braking_m']:.3f} "
-                f"| {r['min_gap_m']:.3f} | {ratio} |",
+                f"| {r['index']} | {r['peak_m']:.3f} | {r['rms_m']:.3f} | {r['peak_deviation_m']:.3f} "
+                f"| {r['braking_m']:.3f} | {r['min_gap_m']:.3f} | {ratio} | {dratio} |",
                 flush=True,
             )
     return 0
