@@ -14,8 +14,10 @@ and the worst image with a cold receiver (a new one for each image).
 Times are the CPU time of the decoding thread (OpenCV runs on one thread, so all the work is
 in it), not wall time: other processes on a shared machine do not count. Each image is timed
 ``--repeats`` times on copies of the receiver (garbage collection off during the call) and
-the least time is kept. Each video's ratios are against normal frames timed between its
-images (``NORMAL_PER_IMAGE`` each), in the same minutes.
+the least time is kept; a video's timings are taken in ``--repeats`` sweeps over the whole
+video, not back to back, so that a slow spell of the machine does not hold all of an image's.
+Each video's ratios are against normal frames timed between its images
+(``NORMAL_PER_IMAGE`` each), in the same minutes.
 
 Run:  python benchmarks/bench_crafted.py [--normal 300] [--frames 30] [--repeats 5] [--markdown FILE]
 """
@@ -101,34 +103,48 @@ def crafted_video(
 
     Between the video's images, ``NORMAL_PER_IMAGE`` normal frames (from ``offset`` on in
     ``normal``) are timed cold, so that the video's ratios are against normal frames timed
-    in the same minutes: on a shared machine the speed drifts by 1.5x within minutes.
+    in the same minutes: on a shared machine the speed drifts by 1.5x within minutes. The
+    ``repeats`` timings of each image (video, cold, normal) are taken in as many sweeps over the
+    whole video, each image's video timing on a copy of the receiver as it was before that
+    image in the first sweep: the least of them is the image's time, so that a slow spell of a
+    few seconds, which would hold all the timings of an image taken back to back, holds one.
     """
     tx = FrameRenderer(key=KEY, counter=1) if keyed else FrameRenderer()
     cam = CameraModel(np.random.default_rng(1), layout=tx.layout)
     pose = RelativePose.from_screen_distance(1.6, math.radians(10))
     effects = CameraEffects(noise_sigma=1.0, jpeg_quality=None)
     rx = Receiver(key=KEY) if keyed else Receiver()
-    times, cold, around, first = [], [], [], math.nan
-    for k in range(frames):
-        if leader:
-            shot = cam.capture(tx.render(Packet(0.2, 0.0, k % 4096)), pose, effects, background=background)
-            img, truth = shot.image, shot.points
-        else:
-            img, truth = background, None
-        dt, r, rx = timed(rx, img, repeats)
-        times.append(dt)
-        cold.append(cold_time(img, repeats, keyed))
-        for j in range(NORMAL_PER_IMAGE):
-            around.append(
-                cold_time(normal[(offset + NORMAL_PER_IMAGE * k + j) % len(normal)], repeats, keyed)
-            )
-        ok = r.packet is not None and truth is not None and float(np.abs(r.points - truth).max()) < 1.0
-        if ok and math.isnan(first):
-            first = k
+    images, before, first = [], [], math.nan
+    times = np.full(frames, math.inf)
+    cold = np.full(frames, math.inf)
+    around = np.full(frames * NORMAL_PER_IMAGE, math.inf)
+    for sweep in range(repeats):
+        for k in range(frames):
+            if sweep == 0:
+                if leader:
+                    shot = cam.capture(
+                        tx.render(Packet(0.2, 0.0, k % 4096)), pose, effects, background=background
+                    )
+                    img, truth = shot.image, shot.points
+                else:
+                    img, truth = background, None
+                images.append(img)
+                before.append(rx)
+                dt, r, rx = timed(rx, img, 1)
+                ok = r.packet is not None and truth is not None
+                if ok and float(np.abs(r.points - truth).max()) < 1.0 and math.isnan(first):
+                    first = k
+            else:
+                dt = timed(before[k], images[k], 1)[0]
+            times[k] = min(times[k], dt)
+            cold[k] = min(cold[k], cold_time(images[k], 1, keyed))
+            for j in range(NORMAL_PER_IMAGE):
+                n = NORMAL_PER_IMAGE * k + j
+                around[n] = min(around[n], cold_time(normal[(offset + n) % len(normal)], 1, keyed))
     return {
         "median": float(np.median(times)),
-        "worst": max(times),
-        "cold_worst": max(cold),
+        "worst": float(times.max()),
+        "cold_worst": float(cold.max()),
         "first": first,
         "normal": float(np.median(around)),
     }
@@ -152,7 +168,8 @@ def main() -> int:
     lines = [
         f"Machine: {machine()} (set to 1 for this run)",
         f"Normal frames: {args.normal}; crafted videos: {args.frames} images; each image the least of "
-        f"{args.repeats} timings; CPU ms of the decoding thread.",
+        f"{args.repeats} timings (a video's in {args.repeats} sweeps over it); CPU ms of the decoding "
+        "thread.",
         "",
         "| receiver | frame | with the leader | median | worst | normal median, interleaved "
         "| worst / normal median (goal <= 3) | cold worst / normal median | leader decoded from image |",
