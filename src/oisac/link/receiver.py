@@ -124,6 +124,7 @@ class Receiver:
         self.layout = layout or ScreenLayout.for_mode(self.mode)
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
+        _ = self.layout.stripe_samples, self.layout.marker_centres_px  # (kept: not in the first image)
         self._copies = CopyDecoder(self.layout, self.limits, self.verifier)
         self._matrix = MatrixDecoder(self.layout, self.mode, self._copies, self.limits, self._warp())
         # for ranking screens, each cell's centre and four corners of its inner half
