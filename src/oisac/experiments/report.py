@@ -316,7 +316,9 @@ def _report(m: dict[str, Any], link_table: str) -> str:
     lines += [
         "The paper's set-point on its circle, s_bar = [0.75, 0, pi/6], cannot be held by any follower: a fixed",
         "relative pose on a circle needs x_bar * omega = v * sin(gamma_bar), i.e. gamma_bar = asin(0.6). Both are reported.",
-        f"Errors after {f['circle']['settle_s']:.0f} s (convergence).",
+        f"Errors after {f['circle']['settle_s']:.0f} s (convergence). Every run's robot first calibrates its camera's yaw",
+        "on a 20 s straight (camera_yaw_drive, the run's seed); the oisac and ekf followers start from that estimate,",
+        "the paper's follower calibrates nothing (oisac.experiments.camera_calibration).",
         "",
         "| scenario | follower | max abs eps_x (m) | eps_y (m) | eps_gamma (rad) | RMS eps_x (m) | RMS eps_y (m) | RMS eps_gamma (rad) |",
         "|---|---|---|---|---|---|---|---|",
