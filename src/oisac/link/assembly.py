@@ -21,6 +21,7 @@ if TYPE_CHECKING:
 __all__ = ["facing_short_edges", "long_short_cycles", "marker_ids", "nearest_quad", "rank_quads"]
 
 _FEW = 16  # up to this many, screens are ordered one by one (numpy's set-up costs more)
+_NEXT = [1, 2, 3, 0]  # the next corner round a quadrilateral
 
 
 def long_short_cycles(longs: list[tuple[int, int]], shorts: set[tuple[int, int]], cap: int) -> np.ndarray:
@@ -141,7 +142,8 @@ def rank_quads(
     else:
         ring = q[:, [0, 1, 3, 2]]
         x, y = ring[..., 0], ring[..., 1]
-        score = -0.5 * np.abs((x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1))
+        # (each corner's successor by a gather: what np.roll(., -1, axis=1) gives, quicker)
+        score = -0.5 * np.abs((x * y[:, _NEXT] - x[:, _NEXT] * y).sum(axis=1))
     rank = np.lexsort((*quads.T[::-1], score))  # ties: by indices, for a stable order
     quads = quads[rank]
     if len(quads) > 1:
@@ -204,8 +206,8 @@ def _order_quads(pts: np.ndarray) -> np.ndarray:
     bottom = np.where((xs[:, 3] < xs[:, 2])[:, None], by_y[:, [3, 2]], by_y[:, [2, 3]])
     order = np.concatenate([top, bottom], axis=1)
     ring = np.take_along_axis(pts, order[:, [0, 1, 3, 2], None], axis=1)
-    d = np.roll(ring, -1, axis=1) - ring  # side vectors
-    cross = d[..., 0] * np.roll(d[..., 1], -1, axis=1) - d[..., 1] * np.roll(d[..., 0], -1, axis=1)
+    d = ring[:, _NEXT] - ring  # side vectors
+    cross = d[..., 0] * d[:, _NEXT, 1] - d[..., 1] * d[:, _NEXT, 0]
     convex = ((cross > 0).all(axis=1)) | ((cross < 0).all(axis=1))
     return np.where(convex[:, None], order, -1)
 
