@@ -13,7 +13,7 @@ import functools
 import cv2
 import numpy as np
 
-__all__ = ["diagonal_centres", "refine_rings", "ring_sides", "sample"]
+__all__ = ["diagonal_centres", "refine_rings", "ring_sides", "sample", "sample_xy"]
 
 _T = np.linspace(0.2, 0.8, 7)  # profile positions along a side
 _N_S = 15  # samples across a side
@@ -25,13 +25,22 @@ _NEXT = [1, 2, 3, 0]
 
 def sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Bilinear grey values at (N, 2) float pixel positions (outside the image reads 0)."""
-    n = pts.shape[0]
+    return sample_xy(gray, pts[:, 0], pts[:, 1])
+
+
+def sample_xy(gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """As :func:`sample`, the positions given as their (N,) x and y coordinates (any shape)."""
+    n = x.size
     # cv2.remap maps are limited to 32767 columns: fold long point lists into rows
     cols = n if n <= _MAP_COLS else _MAP_COLS
     rows = -(-n // cols) if n else 1
-    mx = np.zeros(rows * max(cols, 1), dtype=np.float32)
-    my = np.zeros_like(mx)
-    mx[:n], my[:n] = pts[:, 0], pts[:, 1]
+    if n and rows * cols == n:  # no padding: the maps are the coordinates as float32
+        mx = x.astype(np.float32).ravel()
+        my = y.astype(np.float32).ravel()
+    else:
+        mx = np.zeros(rows * max(cols, 1), dtype=np.float32)
+        my = np.zeros_like(mx)
+        mx[:n], my[:n] = x.ravel(), y.ravel()
     out = cv2.remap(
         gray,
         mx.reshape(rows, -1),

@@ -15,7 +15,7 @@ import numpy as np
 
 from oisac.link.layout import ScreenLayout
 from oisac.link.params import DetectorParams
-from oisac.link.refine import sample
+from oisac.link.refine import sample_xy
 
 __all__ = ["cell_samples", "data_scores", "homographies", "stripe_scores"]
 
@@ -79,28 +79,30 @@ def _one(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         return np.full((3, 3), np.nan)
 
 
-def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """(M, P, 2) images of (P, 2) screen points through (M, 3, 3) homographies."""
+def _project(hom: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, P) x and y images of (P, 2) screen points through (M, 3, 3) homographies."""
     h = hom.reshape(-1, 9)
     x, y = pts[:, 0], pts[:, 1]
     # each coordinate as an (M, 1) x (P,) outer sum: quicker than M small matrix products
     w = h[:, 6:7] * x + h[:, 7:8] * y + h[:, 8:9]
-    w = np.where(np.abs(w) < 1e-12, np.nan, w)
-    out = np.empty((len(h), len(pts), 2))
-    out[..., 0] = (h[:, 0:1] * x + h[:, 1:2] * y + h[:, 2:3]) / w
-    out[..., 1] = (h[:, 3:4] * x + h[:, 4:5] * y + h[:, 5:6]) / w
-    return out
+    small = np.abs(w) < 1e-12
+    if small.any():
+        w = np.where(small, np.nan, w)
+    u = (h[:, 0:1] * x + h[:, 1:2] * y + h[:, 2:3]) / w
+    v = (h[:, 3:4] * x + h[:, 4:5] * y + h[:, 5:6]) / w
+    return u, v
 
 
-def _sample_all(gray: np.ndarray, pts: np.ndarray, warp: Warp | None) -> np.ndarray:
-    """Grey values at (M, P, 2) ideal pixels, (M, P); points off the image (or NaN) read 0."""
-    m, n = pts.shape[:2]
-    flat = pts.reshape(-1, 2)
+def _sample_all(gray: np.ndarray, u: np.ndarray, v: np.ndarray, warp: Warp | None) -> np.ndarray:
+    """Grey values at (M, P) ideal pixels ``u``, ``v``, (M, P); points off the image (or NaN) read 0."""
+    shape = u.shape
     if warp is not None:
-        flat = warp(flat)
-    if not np.isfinite(flat).all():  # (the check costs a quarter of the replacement)
-        flat = np.nan_to_num(flat, nan=-1.0, posinf=-1.0, neginf=-1.0)
-    return sample(gray, flat).reshape(m, n)
+        flat = warp(np.stack([u.ravel(), v.ravel()], axis=1))
+        u, v = flat[:, 0], flat[:, 1]
+    if not (np.isfinite(u).all() and np.isfinite(v).all()):  # (a quarter of the replacement's cost)
+        u = np.nan_to_num(u, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        v = np.nan_to_num(v, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    return sample_xy(gray, u, v).reshape(shape)
 
 
 def stripe_scores(
@@ -112,7 +114,7 @@ def stripe_scores(
     homographies: 0 where the stripes have less than ``params.stripe_contrast``.
     """
     screen, white, prev, nxt = layout.stripe_samples
-    values = _sample_all(gray, _project(hom, screen), warp)
+    values = _sample_all(gray, *_project(hom, screen), warp)
     contrast = values[:, white].mean(axis=1) - values[:, ~white].mean(axis=1)
     rises = (values[:, nxt] - values[:, prev]) * np.where(white[nxt], 1.0, -1.0)
     return np.asarray(np.where(contrast >= params.stripe_contrast, (rises > 0).mean(axis=1), 0.0))
@@ -144,7 +146,7 @@ def data_scores(
         level; the gap between two screens, or a tiled wall, is not cut into such cells).
     """
     m = len(hom)
-    sub = _sample_all(gray, _project(hom, cell_samples), warp).reshape(m, -1, per_cell)
+    sub = _sample_all(gray, *_project(hom, cell_samples), warp).reshape(m, -1, per_cell)
     # (M, cells): samples of a uint8 image are whole grey levels, so their sum is exact in any
     # order and a product with ones gives sub.mean(axis=2) to the bit, at a fraction of its cost
     means = (sub @ np.ones(per_cell)) / per_cell if gray.dtype == np.uint8 else sub.mean(axis=2)
