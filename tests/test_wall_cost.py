@@ -113,3 +113,49 @@ def test_an_audit_among_the_wall_still_searches_the_whole_image(wall):
             break
     else:
         pytest.fail("no audit")
+
+
+def test_a_spent_budget_reports_the_plain_spread_without_re_reading_blends(monkeypatch):
+    from oisac.link import copies
+    from oisac.link.receiver import Receiver as Rx
+
+    rx = Rx()
+    decoder = rx._copies
+    means = np.random.default_rng(4).uniform(30.0, 220.0, 2 * decoder.modem.n_bits)
+    decoder.last_cells = np.random.default_rng(5).random(means.size) > 0.5
+
+    def no_unmix(*args: object) -> np.ndarray:
+        raise AssertionError("a blend re-read with no decoding left")
+
+    monkeypatch.setattr(copies, "unmix", no_unmix)
+    packet, contrast, _ = decoder.decode(means, {}, [0])
+    reads = means.reshape(2, -1)
+    expected = max(decoder.modem.demodulate(m)[2] for m in (reads.mean(axis=0), *reads))
+    assert packet is None and contrast == expected
+
+
+def test_data_scores_equal_their_plain_formula():
+    from oisac.link.scoring import data_scores
+
+    rng = np.random.default_rng(6)
+    gray = rng.integers(0, 256, (480, 640), dtype=np.uint8)
+    hom = np.tile(np.eye(3), (9, 1, 1))
+    hom[:, 0, 2], hom[:, 1, 2] = rng.uniform(-50, 400, 9), rng.uniform(-50, 300, 9)
+    hom[:, 0, 0] = hom[:, 1, 1] = rng.uniform(0.1, 0.3, 9)
+    hom[:, 2, 0] = rng.uniform(-1e-4, 1e-4, 9)
+    pts = rng.uniform(0, 1500, (960, 2))
+    alike, score = data_scores(gray, hom, pts, 2, P, None, 5)
+    # the formula written out, sampling each screen with cv2.perspectiveTransform's layout
+    for k in range(len(hom)):
+        w = hom[k, 2, 0] * pts[:, 0] + hom[k, 2, 1] * pts[:, 1] + hom[k, 2, 2]
+        u = (hom[k, 0, 0] * pts[:, 0] + hom[k, 0, 1] * pts[:, 1] + hom[k, 0, 2]) / w
+        v = (hom[k, 1, 0] * pts[:, 0] + hom[k, 1, 1] * pts[:, 1] + hom[k, 1, 2]) / w
+        maps = [np.ascontiguousarray(c.astype(np.float32)[None]) for c in (u, v)]
+        sub = cv2.remap(gray, *maps, cv2.INTER_LINEAR, borderValue=0).ravel().astype(float).reshape(-1, 5)
+        means = sub.mean(axis=1)
+        ordered = np.sort(means)
+        hi, lo = ordered[means.size // 2 :].mean(), ordered[: means.size // 2].mean()
+        total = sub.var()
+        assert score[k] == (hi - lo) * (means.var() / total if total > 0 else 0.0)
+        cells = (means > 0.5 * (hi + lo)).reshape(2, -1)
+        assert alike[k] == ((cells == cells[:1]).all(axis=0).mean() >= P.min_copy_agreement)
