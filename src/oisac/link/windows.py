@@ -52,8 +52,15 @@ def search_window(
 def clutter_window(shape: tuple[int, ...], focus: np.ndarray, p: DetectorParams) -> tuple[int, int, int, int]:
     """``(x0, y0, x1, y1)``: the part of an image of ``shape`` a degraded-mode search covers.
 
-    ``p.clutter_window`` of the image's width and height, centred on ``focus`` (where the
-    candidates over the cap gather) and shifted to lie inside the image.
+    Args:
+        shape: The image's shape, ``(H, W, ...)``.
+        focus: (2,) where the candidates over the cap gather this frame
+            (:func:`~oisac.link.markers.focus_point`), pixels.
+        p: ``clutter_window`` is used.
+
+    Returns:
+        ``p.clutter_window`` of the image's width and height, centred on ``focus`` and shifted
+        to lie inside the image, pixels.
     """
     height, width = shape[0], shape[1]
     w = min(width, max(1, round(p.clutter_window * width)))
