@@ -133,3 +133,19 @@ def test_calibration_protocol_applies_to_oisac_and_ekf_only() -> None:
     assert calibrated(sc, "paper", 2, robot) is sc
     assert calibrated(sc, "oisac", 2, RobotModel.ideal()) is sc
     assert calibrated(sc.with_(follower={"learn_yaw": False}), "oisac", 2, robot).follower.camera_yaw == 0.0
+
+
+def test_follower_config_takes_an_earlier_calibration_and_reports_it() -> None:
+    from oisac.control.follower import Follower, FollowerConfig
+    from oisac.link.layout import ScreenLayout
+    from oisac.sensing.camera import CameraIntrinsics
+
+    cfg = FollowerConfig(camera_yaw=0.02, camera_yaw_weight=9)
+    f = Follower(cfg, CameraIntrinsics.default(), ScreenLayout())
+    diag = f.diagnostics()
+    assert diag["camera_yaw"] == 0.02 and diag["camera_yaw_samples"] == 0
+    with pytest.raises(InputError, match="camera_yaw"):
+        FollowerConfig(camera_yaw=0.5)
+    with pytest.raises(InputError, match="camera_yaw_weight"):
+        FollowerConfig(camera_yaw_weight=-2)
+    assert FollowerConfig.paper().heading_weight is None and not FollowerConfig.paper().learn_yaw
