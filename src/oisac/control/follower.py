@@ -304,7 +304,9 @@ class Follower:
     def _take(self, t: float, got: Selected) -> None:
         """Use a frame's measurement at control time ``t``: its pose, and its packet if fresh."""
         cfg = self.config
-        if cfg.learn_yaw:
+        if cfg.learn_yaw and (not cfg.crosscheck or self._sources.trusted(t)):
+            # only a source the cross-checks trust teaches the camera's yaw (a screen that lies
+            # about its motion must not turn the follower's view of the real leader)
             self.yaw.add(got.stamp, compose(self._path.at(got.stamp), got.pose))
         self.s_meas, self._seen_stamp = self.yaw.correct(got.pose), got.stamp
         self._last_seen = t
