@@ -52,7 +52,8 @@ class RxResult:
             ``duplicate_checks``, ``quads`` (stripe-checked), ``refines``, ``decoded``
             (screens decoded), ``copy_decodes`` (decodings of copies), ``low_passes``
             (low-contrast passes), ``audit`` (1 if the whole image was audited while
-            tracking).
+            tracking), ``cluttered`` (1 if a pass was over the candidate cap),
+            ``clutter_window`` (1 if degraded mode searched only a window of the image).
     """
 
     status: RxStatus
