@@ -38,11 +38,11 @@ Progress = Callable[[str, int, int], None]  # stage, done, total
 
 
 #: The main job's stages with progress, in order, and their wall time (s) in the run measured for
-#: the README (2-core AMD EPYC, quiet, 2026-12-20, session 7): the overall ETA weighs them so.
-STAGE_SECONDS = {"formation runs": 29.0, "braking": 93.0, "faults": 16.0, "link tables": 63.0}
+#: the README (2-core AMD EPYC, quiet, 2026-12-21, session 8): the overall ETA weighs them so.
+STAGE_SECONDS = {"formation runs": 43.0, "braking": 249.0, "faults": 47.0, "link tables": 102.0}
 #: Seconds of one scenario trial of every follower (``--trials``), in the same run's terms (45 s
-#: measured in session 6's run, scaled as the formation stage went, 49 to 29 s).
-TRIAL_SECONDS = 27.0
+#: measured in session 6's run, scaled as the formation stage went, 49 to 43 s).
+TRIAL_SECONDS = 40.0
 
 
 def stage_seconds(trials: int | None = None) -> dict[str, float]:
