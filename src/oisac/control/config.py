@@ -10,7 +10,7 @@ from oisac.control.column import ColumnParams
 from oisac.control.freshness import FreshnessParams
 from oisac.control.law import Gains, HeadingWeight, VelocityLimits
 from oisac.errors import InputError
-from oisac.estimation.camera_yaw import YawCalibrationParams
+from oisac.estimation.camera_yaw import YawCalibrationParams, check_calibration
 from oisac.estimation.leader import LeaderEkfSettings
 from oisac.estimation.track import TrackParams
 
@@ -129,14 +129,12 @@ class FollowerConfig:
                 raise InputError(f"FollowerConfig.{name} must be a non-negative number, got {value!r}")
         if self.period <= 0:
             raise InputError("FollowerConfig.period must be positive")
-        yaw = self.camera_yaw
-        if not (isinstance(yaw, int | float) and math.isfinite(yaw) and abs(yaw) <= self.yaw.max_bias):
-            raise InputError(
-                f"FollowerConfig.camera_yaw must be an angle within {self.yaw.max_bias:.3f} rad, got {yaw!r}"
-            )
-        weight = self.camera_yaw_weight
-        if not isinstance(weight, int) or weight < 0:
-            raise InputError(f"FollowerConfig.camera_yaw_weight must be a whole number >= 0, got {weight!r}")
+        check_calibration(
+            self.camera_yaw,
+            self.camera_yaw_weight,
+            self.yaw,
+            ("FollowerConfig.camera_yaw", "FollowerConfig.camera_yaw_weight"),
+        )
 
     @classmethod
     def paper(cls, **common: Any) -> FollowerConfig:

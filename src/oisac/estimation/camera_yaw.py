@@ -33,7 +33,7 @@ import numpy.typing as npt
 from oisac.core.kinematics import check_positive, wrap_angle
 from oisac.errors import InputError
 
-__all__ = ["CameraYawEstimator", "YawCalibrationParams"]
+__all__ = ["CameraYawEstimator", "YawCalibrationParams", "check_calibration"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -72,6 +72,26 @@ class YawCalibrationParams:
             raise InputError(f"YawCalibrationParams.min_points must be at least 3, got {self.min_points}")
 
 
+def check_calibration(
+    yaw: object, weight: object, params: YawCalibrationParams, names: tuple[str, str]
+) -> None:
+    """Refuse an earlier calibration that is not an angle within ``params.max_bias`` and a count.
+
+    Args:
+        yaw: The estimate, rad.
+        weight: How many samples it stands for.
+        params: ``max_bias`` is used.
+        names: What the error message calls ``yaw`` and ``weight``.
+
+    Raises:
+        InputError: Naming the value that is wrong.
+    """
+    if not (isinstance(yaw, int | float) and math.isfinite(yaw) and abs(yaw) <= params.max_bias):
+        raise InputError(f"{names[0]} must be a finite angle within {params.max_bias:.3f} rad, got {yaw!r}")
+    if not isinstance(weight, int) or weight < 0:
+        raise InputError(f"{names[1]} must be a whole number >= 0, got {weight!r}")
+
+
 class CameraYawEstimator:
     """The camera yaw ``delta`` (rad) from the leader's poses in the odometry frame.
 
@@ -86,12 +106,7 @@ class CameraYawEstimator:
         self, params: YawCalibrationParams | None = None, initial: float = 0.0, weight: int = 0
     ) -> None:
         self.params = params or YawCalibrationParams()
-        if not math.isfinite(initial) or abs(initial) > self.params.max_bias:
-            raise InputError(
-                f"camera yaw must be a finite angle within {self.params.max_bias:.3f} rad, got {initial!r}"
-            )
-        if not isinstance(weight, int) or weight < 0:
-            raise InputError(f"camera yaw weight must be a non-negative integer, got {weight!r}")
+        check_calibration(initial, weight, self.params, ("camera yaw", "camera yaw weight"))
         self._initial, self._weight = float(initial), weight
         self._window: deque[tuple[float, float, float, float]] = deque()
         self._sum, self._count = 0.0, 0

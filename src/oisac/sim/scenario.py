@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from oisac.errors import ConfigError
+from oisac.estimation.camera_yaw import YawCalibrationParams
 from oisac.files import MAX_CONFIG_BYTES, one_line, read_bounded
 from oisac.link.packet import RELAY_AGE_MAX as PLAN_HORIZON_MAX
 
@@ -126,6 +127,8 @@ class CameraSettings:
 
 
 STARTS = ("rest", "formation")
+#: The largest camera yaw a scenario may give its follower, rad (the estimator's own bound).
+_MAX_YAW = YawCalibrationParams().max_bias
 #: The follower's control laws (:attr:`FollowerSettings.law`).
 LAWS = ("weighted", "paper")
 #: Longest scenario name (it names the run's files: ``<name>_<follower>.csv``).
@@ -403,7 +406,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             predict=fol.boolean("predict", True),
             crosscheck=fol.boolean("crosscheck", True),
             safety=fol.boolean("safety", True),
-            camera_yaw=fol.number("camera_yaw", 0.0, -0.07, 0.07),
+            camera_yaw=fol.number("camera_yaw", 0.0, -_MAX_YAW, _MAX_YAW),
             camera_yaw_weight=fol.integer("camera_yaw_weight", 0, 0, 10**6),
             learn_yaw=fol.boolean("learn_yaw", True),
             law=fol.choice("law", "weighted", LAWS),
