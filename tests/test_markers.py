@@ -76,7 +76,7 @@ def test_clearing_keeps_every_marker_of_a_screen(mode, distance, monkeypatch):
     gray = cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY)
     block = max(7, (gray.shape[1] // 80) | 1)
     with_clearing = find_candidates(gray, block)
-    monkeypatch.setattr("oisac.link.binary.clear_speckle", lambda binary: None)
+    monkeypatch.setattr("oisac.link.binary.clear_speckle", lambda binary, *args: None)
     without = find_candidates(gray, block)
     assert len(with_clearing) == len(without) >= 4
     for a, b in zip(with_clearing, without, strict=True):

@@ -23,6 +23,7 @@ from oisac.link.layout import ScreenLayout
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 from oisac.link.refine import sample
 from oisac.link.results import MarkerCandidate
+from oisac.link.scratch import Scratch
 
 __all__ = ["MarkerCandidate", "find_candidates", "find_screen", "screen_indices", "stripe_score"]
 
@@ -39,6 +40,7 @@ def find_candidates(
     low_contrast: bool = False,
     modules: int | None = None,
     focus: np.ndarray | None = None,
+    scratch: Scratch | None = None,
 ) -> list[MarkerCandidate]:
     """Nested-square candidates in a grey image.
 
@@ -63,13 +65,17 @@ def find_candidates(
             (:func:`~oisac.link.holes.hole_nests`).
         focus: Where the candidates over the cap gather, full-image pixels; None for the
             region's own :func:`focus_point` of ``rotation``.
+        scratch: Work images to binarise into (a receiver's, kept from image to image).
 
     Returns:
         Candidates in full-image pixel coordinates, largest first, at most
         ``params.max_candidates``.
     """
     p = params
-    binary = binarise_low_contrast(gray, block, p) if low_contrast else binarise(gray, block, p)
+    if low_contrast:
+        binary = binarise_low_contrast(gray, block, p, scratch)
+    else:
+        binary = binarise(gray, block, p, scratch)
     contours, hierarchy = cv2.findContours(binary, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []

@@ -42,6 +42,7 @@ from oisac.link.refine import diagonal_centres, ring_sides
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
 from oisac.link.scoring import homographies
+from oisac.link.scratch import Scratch
 from oisac.link.windows import clutter_window, ring_window, search_window
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
@@ -152,6 +153,7 @@ class Receiver:
         self._track_fails = 0  # images in a row whose tracked screen did not decode
         self._cluttered = False  # the last cold search had more candidates than the cap
         self._low_turns = LowContrastTurns(self.params)
+        self._scratch = Scratch()  # the binarisations' work images, kept from image to image
 
     def reset(self) -> None:
         """Forget the tracked screen (next frame is searched in the whole image)."""
@@ -329,7 +331,7 @@ class Receiver:
         more: Callable[[], bool],
     ) -> Iterator[_Found]:
         """Screens in the tracking window, or in the whole image if None, while ``more()``."""
-        p = self.params
+        p, modules = self.params, self.layout.marker_modules
         if window is None:
             x0, y0, roi = 0, 0, gray
             # a window several markers wide suits near screens; far ones need a small one,
@@ -339,15 +341,15 @@ class Receiver:
                 (max(p.min_block_near, (width // p.block_fraction_near) | 1), False),
                 (max(p.min_block_far, (width // p.block_fraction_far) | 1), False),
             ]
-            degraded = self._cluttered
+            degraded, scratch = self._cluttered, self._scratch
             if degraded:  # degraded mode: one pass per image, in turn, in a window
                 passes = [passes[self._frame % 2]]
             elif self._low_passes:  # then, if nothing decoded, low-contrast passes in turn
                 due = self._low_turns.due(self._frame)
                 passes += [(max(p.min_block_far, (width // f) | 1), True) for f in due]
             self._cluttered = False
-        else:
-            degraded = False
+        else:  # (a tracking window changes size every image: its work images are not kept)
+            degraded, scratch = False, None
             x0, y0, x1, y1 = window
             roi = gray[y0:y1, x0:x1]
             if min(roi.shape[:2]) < p.min_window_px:
@@ -369,7 +371,7 @@ class Receiver:
                 roi = gray[y0:y1, x0:x1]
                 state.counters["clutter_window"] = 1
             cands = find_candidates(
-                roi, block, (x0, y0), p, rotation, state.counters, low, self.layout.marker_modules, focus
+                roi, block, (x0, y0), p, rotation, state.counters, low, modules, focus, scratch
             )
             timings["search"] = timings.get("search", 0.0) + time.perf_counter() - t
             state.counters["low_passes"] = state.counters.get("low_passes", 0) + int(low)
