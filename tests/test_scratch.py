@@ -27,15 +27,18 @@ def test_a_slot_gives_its_image_back_and_small_images_are_not_held():
     assert s.held_bytes() == 2 * 20 * 30 * 4 + 20 * 30
 
 
-def test_the_store_stays_bounded_and_drops_the_least_recently_used():
-    s = Scratch(max_bytes=10_000, min_elements=1)
-    kept = s.take("frame", (20, 50), np.uint8)  # 1,000 bytes, used every time
-    for side in range(10, 45):  # (each fits beside the frame's image, not beside another)
+def test_the_store_stays_bounded_and_drops_the_shape_used_least_recently():
+    s = Scratch(max_shapes=2, min_elements=1)
+    kept = s.take("frame", (20, 50), np.uint8)  # used every time
+    for side in range(10, 60):
         s.take("other", (side, side), np.float32)
+        s.take("other too", (side, side), np.uint8)
         assert s.take("frame", (20, 50), np.uint8) is kept
-        assert s.held_bytes() <= 10_000
-    assert s.take("huge", (200, 200), np.float32).nbytes > 10_000  # given, not held
-    assert s.take("frame", (20, 50), np.uint8) is kept
+        assert s.held_bytes() == 1000 + 5 * side * side
+    s.take("third", (3, 3), np.uint8)
+    s.take("fourth", (4, 4), np.uint8)
+    assert s.take("frame", (20, 50), np.uint8) is not kept  # two other shapes came since
+    assert s.held_bytes() == 16 + 1000  # (the 3 x 3 made way for it)
 
 
 def _frames(n: int) -> list[np.ndarray]:

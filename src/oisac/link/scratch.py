@@ -21,17 +21,18 @@ class Scratch:
     """Reusable work images, one per slot name, shape and dtype.
 
     Args:
-        max_bytes: Most bytes held; past it the images used least recently are dropped (a
-            640 x 480 cold search holds about 7 MB; images of another size, as from a
-            camera that changes resolution, must not make the store grow).
+        max_shapes: Most image shapes held; past it the images of the shape used least
+            recently are dropped. A cold search uses two (the image's, and one pixel less
+            each way for the corner tests), its degraded mode's window two more: images of
+            other sizes (a camera that changes resolution, a caller's odd arrays) must not
+            make the store grow. A 640 x 480 cold search holds about 7 MB.
         min_elements: Smaller images are not held: they come from memory already mapped.
     """
 
-    def __init__(self, max_bytes: int = 32 << 20, min_elements: int = 1 << 15) -> None:
-        self._max = max_bytes
+    def __init__(self, max_shapes: int = 4, min_elements: int = 1 << 15) -> None:
+        self._max = max_shapes
         self._min = min_elements
-        self._images: OrderedDict[tuple[str, tuple[int, ...], str], np.ndarray] = OrderedDict()
-        self._bytes = 0
+        self._images: OrderedDict[tuple[int, ...], dict[tuple[str, str], np.ndarray]] = OrderedDict()
 
     def take(self, slot: str, shape: tuple[int, ...], dtype: type[np.generic]) -> np.ndarray:
         """An image of ``shape`` and ``dtype`` for ``slot``, its content undefined.
@@ -44,20 +45,19 @@ class Scratch:
             count *= side
         if count < self._min:
             return np.empty(shape, dtype)
-        key = (slot, shape, np.dtype(dtype).str)
-        image = self._images.get(key)
-        if image is not None:
-            self._images.move_to_end(key)
-            return image
-        image = np.empty(shape, dtype)
-        if image.nbytes > self._max:
-            return image
-        while self._bytes + image.nbytes > self._max:
-            self._bytes -= self._images.popitem(last=False)[1].nbytes
-        self._images[key] = image
-        self._bytes += image.nbytes
+        images = self._images.get(shape)
+        if images is None:
+            if len(self._images) >= self._max:
+                self._images.popitem(last=False)
+            images = self._images[shape] = {}
+        else:
+            self._images.move_to_end(shape)
+        key = (slot, np.dtype(dtype).str)
+        image = images.get(key)
+        if image is None:
+            image = images[key] = np.empty(shape, dtype)
         return image
 
     def held_bytes(self) -> int:
         """Bytes of the images held."""
-        return self._bytes
+        return sum(image.nbytes for images in self._images.values() for image in images.values())
