@@ -187,7 +187,7 @@ def main() -> int:
     med, p99, p999 = np.median(clutter), np.percentile(clutter, 99), np.percentile(clutter, 99.9)
     print(
         f"cluttered frames: median {med:.2f} ms, p99 {p99:.2f} ms, p99.9 {p999:.2f} ms"
-        f" ({p999 / med:.1f}x median), slowest {clutter.max():.2f} ms ({clutter.max() / med:.2f}x)"
+        f" ({p999 / med:.1f}x median); slowest camera frame {t.max():.2f} ms ({t.max() / med:.2f}x)"
     )
     print("resident memory (frames: MB): " + ", ".join(f"{n}: {mb:.0f}" for n, mb in first.rss))
     half = [mb for n, mb in first.rss if n >= args.frames // 2]
