@@ -53,7 +53,8 @@ def binarise_low_contrast(
     window, a TN panel off-axis, a blurred ring) keeps its rings, where the fixed offset of
     :func:`binarise` blanks them, while a window of high contrast (a bright background beside
     a dim screen) is held to a margin in proportion. Clipped whites are kept and speckle is
-    cleared as there; then a majority filter (``p.low_contrast_majority``) removes the blobs of
+    cleared as there; then a majority filter (``p.low_contrast_majority``, or
+    ``p.low_contrast_majority_near`` for a window of near screens) removes the blobs of
     a pixel or two that the noise of flat areas leaves at so small a margin. Where the noise is
     coarser, the binary image would still have more corner pixels (a third of them a contour
     to trace, in the fuzz campaign's frames) than ``p.low_contrast_max_corners``: the margin is
@@ -85,6 +86,7 @@ def binarise_low_contrast(
     floor = p.low_contrast_floor
     above = s.take("low_above", shape, np.uint8)
     median = s.take("low_binary", shape, np.uint8)
+    majority = p.low_contrast_majority_near if block >= p.low_contrast_near_block else p.low_contrast_majority
     for raised in range(p.low_contrast_raises + 1):
         cv2.max(margin, floor, dst=work)
         cv2.add(mean, work, dst=work)
@@ -92,8 +94,8 @@ def binarise_low_contrast(
         cv2.bitwise_or(above, clipped, dst=above)
         clear_speckle(above, p.speckle_window, p.speckle_density, s)
         binary = above
-        if p.low_contrast_majority:
-            binary = cv2.medianBlur(above, p.low_contrast_majority, dst=median)
+        if majority:
+            binary = cv2.medianBlur(above, majority, dst=median)
         if (
             raised == p.low_contrast_raises
             or cv2.countNonZero(_corners(binary, s)) <= p.low_contrast_max_corners

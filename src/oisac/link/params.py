@@ -78,6 +78,17 @@ class DetectorParams:
     frames with no screen, a median of 4,400 contours a pass (1,600 with the filter). Rings a
     module wide stay; on 1,400 wild-camera frames (seed 2, 0.5 to 1.5 m and 0 to 50 degrees)
     the filter lost 3 frames and gained 3."""
+    low_contrast_majority_near: int = 5
+    """Low-contrast passes with a threshold window of at least ``low_contrast_near_block``
+    pixels (the cold search's near pass, and the tracking window of a near screen): side of
+    their majority filter instead. Their screens' modules are 5 pixels or more (0.8 m: 7), so
+    a 5 x 5 majority keeps the rings and clears the noise blobs of 3 to 4 pixels that a 3 x 3
+    one leaves: in the fuzz campaign's costliest frames, 250 to 900 contours where there were
+    1,000 to 1,900. On 2,800 wild-camera frames (seed 2, 0.5 to 3 m, 0 to 60 degrees) it lost
+    2 frames more."""
+    low_contrast_near_block: int = 25
+    """Least threshold window (pixels) of the low-contrast passes that use
+    ``low_contrast_majority_near``."""
     low_contrast_max_corners: int = 6000
     """Low-contrast passes: most corner pixels (where the binary image flips both ways) before
     the margin is raised; a third of them is about the number of contours to trace (1,600 a
@@ -256,11 +267,10 @@ class DetectorParams:
             raise InputError(
                 f"DetectorParams.low_contrast_floor_step must be > 0, got {self.low_contrast_floor_step!r}"
             )
-        m = self.low_contrast_majority
-        if isinstance(m, bool) or not isinstance(m, int) or m < 0 or (m and (m < 3 or m % 2 == 0)):
-            raise InputError(
-                f"DetectorParams.low_contrast_majority must be 0 or an odd integer >= 3, got {m!r}"
-            )
+        for name in ("low_contrast_majority", "low_contrast_majority_near"):
+            m = getattr(self, name)
+            if isinstance(m, bool) or not isinstance(m, int) or m < 0 or (m and (m < 3 or m % 2 == 0)):
+                raise InputError(f"DetectorParams.{name} must be 0 or an odd integer >= 3, got {m!r}")
         for f in self.low_contrast_fractions:
             if isinstance(f, bool) or not isinstance(f, int) or f < 1:
                 raise InputError(
