@@ -198,3 +198,36 @@ def test_coarse_noise_raises_the_low_contrast_margin_until_its_corners_fit_the_b
         DetectorParams(low_contrast_raises=-1)
     with pytest.raises(InputError):
         DetectorParams(low_contrast_floor_step=0.0)
+
+
+@pytest.mark.parametrize("distance", [0.5, 0.6])  # (dim screens from 0.8 m on: the far pass's)
+def test_the_near_pass_clears_noise_with_a_wider_majority_and_keeps_every_dim_marker(distance):
+    p = DEFAULT_PARAMS
+    near = max(p.min_block_near, (640 // p.block_fraction_near) | 1)
+    assert near >= p.low_contrast_near_block and p.low_contrast_majority_near > p.low_contrast_majority
+    # a dim screen near enough for the near window: all four markers, as with the 3 x 3 filter
+    shot = _shot(distance, 20.0, 20.0, 50.0, 1.2, 1)
+    gray = np.asarray(cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY))
+    narrow = replace(p, low_contrast_majority_near=p.low_contrast_majority)
+    for q in (p, narrow):
+        cands = find_candidates(gray, near, params=q, low_contrast=True, modules=TX.layout.marker_modules)
+        found = np.zeros(4, dtype=bool)
+        for c in cands:
+            found |= np.hypot(*(shot.points - c.centre).T) < 2.0
+        assert found.all()
+    # a grey wall seen through blurred noise: the wider filter leaves far fewer blobs to trace
+    rng = np.random.default_rng(5)
+    wall = np.clip(120.0 + cv2.GaussianBlur(rng.normal(0.0, 3.0, (480, 640)), (0, 0), 1.0), 0, 255)
+    wall = wall.astype(np.uint8)
+    traced = [
+        len(cv2.findContours(binarise_low_contrast(wall, near, q), cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)[0])
+        for q in (p, narrow)
+    ]
+    assert traced[0] < traced[1] / 2, traced
+    # the far pass keeps the 3 x 3 filter: its modules can be 2 pixels
+    far = max(p.min_block_far, (640 // p.block_fraction_far) | 1)
+    assert np.array_equal(binarise_low_contrast(wall, far, p), binarise_low_contrast(wall, far, narrow))
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_majority_near=4)
+    with pytest.raises(InputError):
+        DetectorParams(low_contrast_near_block=0)

@@ -84,8 +84,8 @@ class DetectorParams:
     their majority filter instead. Their screens' modules are 5 pixels or more (0.8 m: 7), so
     a 5 x 5 majority keeps the rings and clears the noise blobs of 3 to 4 pixels that a 3 x 3
     one leaves: in the fuzz campaign's costliest frames, 250 to 900 contours where there were
-    1,000 to 1,900. On 2,800 wild-camera frames (seed 2, 0.5 to 3 m, 0 to 60 degrees) it lost
-    2 frames more."""
+    1,000 to 1,900. On 2,800 wild-camera frames (0.5 to 3 m, 0 to 60 degrees) it lost the same
+    frames with seed 3 and 2 frames more with seed 2."""
     low_contrast_near_block: int = 25
     """Least threshold window (pixels) of the low-contrast passes that use
     ``low_contrast_majority_near``."""
@@ -267,6 +267,9 @@ class DetectorParams:
             raise InputError(
                 f"DetectorParams.low_contrast_floor_step must be > 0, got {self.low_contrast_floor_step!r}"
             )
+        nb = self.low_contrast_near_block
+        if isinstance(nb, bool) or not (isinstance(nb, int) and nb >= 3):
+            raise InputError(f"DetectorParams.low_contrast_near_block must be an integer >= 3, got {nb!r}")
         for name in ("low_contrast_majority", "low_contrast_majority_near"):
             m = getattr(self, name)
             if isinstance(m, bool) or not isinstance(m, int) or m < 0 or (m and (m < 3 or m % 2 == 0)):
