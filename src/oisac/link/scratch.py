@@ -10,6 +10,7 @@ images instead. Nothing that leaves a search (candidates, contours, results) ref
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 
 import numpy as np
@@ -40,10 +41,7 @@ class Scratch:
         The same slot gives the same image back until the next call for it: a caller uses one
         slot per image it needs at the same time.
         """
-        count = 1
-        for side in shape:
-            count *= side
-        if count < self._min:
+        if math.prod(shape) < self._min:
             return np.empty(shape, dtype)
         images = self._images.get(shape)
         if images is None:
