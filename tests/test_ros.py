@@ -348,6 +348,24 @@ def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(tm
     text = out.stdout + out.stderr
     assert "sim_pair: t " in text and "error x" in text, text[-3000:]  # a status line every 5 s
     assert "the scenario ended at 6 s" in text  # and the whole launch stopped with it
+    assert "every node is connected; the scenario starts" in text  # it waited for the follower
+
+
+def test_the_simulated_pair_alone_starts_after_its_wait_naming_what_nothing_listens_to(tmp_path):
+    from oisac.cli.tools import ros_environment
+
+    short = _short_scenario(tmp_path)
+    env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
+    launch = ["roslaunch", "oisac", "sim_pair.launch", f"scenario:={short}", "wait_for_nodes:=1.5"]
+    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=120)
+    text = out.stdout + out.stderr
+    warning = [line for line in text.splitlines() if "starting with nothing connected on" in line]
+    assert len(warning) == 1, text[-3000:]
+    named = warning[0].split("connected on ")[1].split(", ")
+    # the leader's velocity, the camera, the follower's command and the screen the camera sees
+    expected = {"/leader/cmd_vel", "/camera/rgb/image_raw", "/mobile_base/commands/velocity"}
+    assert set(named) == expected | {"/leader_screen/frame"}
+    assert "the scenario ended at 6 s" in text  # and then ran its whole duration
 
 
 def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_path):
@@ -364,8 +382,9 @@ def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_pat
     times = [float(line.split("sim_pair: t")[1].split("/")[0]) for line in status]
     assert times and times == sorted(times)  # status lines on the simulated clock
     # and the follower node followed on it: the leader drove 0.5 m away from a 0.15 m error
+    # (the clock held at 0 until the follower node was connected, however slowly it started)
     error_x = float(status[-1].split("error x ")[1].split()[0])
-    assert abs(error_x) < 0.12, status
+    assert abs(error_x) < 0.06, status
 
 
 def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays_the_leader(tmp_path):

@@ -25,7 +25,10 @@ with it), ``~sim_clock``
 (false; true: this node publishes ``/clock`` and steps the robots itself, ``~speed`` (1.0) times
 real time; run every node with ``/use_sim_time`` true, as ``sim_loop.launch sim_time:=true``
 does, and the loop runs in simulated time and its bags replay exactly), ``~layout`` (the
-screen layout file the camera models see, the leader screen's; default the scenario's mode's).
+screen layout file the camera models see, the leader screen's; default the scenario's mode's),
+``~wait_for_nodes`` (60 s of wall time: the scenario holds at its start until the leader's
+screen node, every follower's camera and command and every screen the cameras look at are
+connected, or this long; 0: start at once).
 A scenario with a ``plan_horizon`` has the leader's planner publish its next speed change on
 ``leader/plan`` (std_msgs/Float32MultiArray ``[v, lead]``), which ``sim_loop.launch`` and
 ``sim_column.launch`` give the leader's screen node as its ``~plan_topic``.
@@ -65,6 +68,7 @@ from oisac.sim.world import hop_seed, pose_behind
 __all__ = ["SimPairNode", "main"]
 
 MAX_CATCH_UP = 15  # substeps one timer callback may run to catch up with the clock (0.1 s)
+WIRE_POLL = 0.05  # wall seconds between two looks at the topics' connections before the start
 
 
 def _odom(pose: np.ndarray, u: np.ndarray, frame: str, stamp: rospy.Time) -> Odometry:
@@ -89,6 +93,7 @@ class _Follower:
     screen: np.ndarray | None = None  # the last frame of the screen ahead
     screen_id: int = 0
     pubs: dict[str, rospy.Publisher] = field(default_factory=dict)
+    subs: dict[str, rospy.Subscriber] = field(default_factory=dict)
 
 
 class SimPairNode:
@@ -130,6 +135,7 @@ class SimPairNode:
         self._lock = threading.Lock()
         self._t0 = rospy.get_time()
         self._t = 0.0
+        self._started = False  # the scenario's clock runs (every node it waits for is wired)
         self.pub_leader_vel = rospy.Publisher(
             str(rospy.get_param("~leader_velocity_topic", "leader/cmd_vel")), Twist, queue_size=10
         )
@@ -148,14 +154,18 @@ class SimPairNode:
         self._speed = float(rospy.get_param("~speed", 1.0))
         if not (math.isfinite(self._speed) and 0.05 <= self._speed <= 50.0):
             raise rospy.ROSInitException(f"~speed must be in [0.05, 50], got {self._speed!r}")
+        self._wait_s = float(rospy.get_param("~wait_for_nodes", 60.0))
+        if not (math.isfinite(self._wait_s) and 0.0 <= self._wait_s <= 3600.0):
+            raise rospy.ROSInitException(f"~wait_for_nodes must be in [0, 3600] s, got {self._wait_s!r}")
         if bool(rospy.get_param("~sim_clock", False)):
             # simulated time: this node is the clock (/clock), stepping the bodies on its own;
             # every node that runs with /use_sim_time follows it, at ~speed times real time
             self._clock_pub = rospy.Publisher("/clock", Clock, queue_size=10)
             self._clock_thread = threading.Thread(target=self._run_clock, name="sim-clock", daemon=True)
-            self._clock_thread.start()
         else:
+            self._clock_thread = threading.Thread(target=self._start_wall, name="sim-start", daemon=True)
             self._move_timer = rospy.Timer(rospy.Duration(1 / 150), self._on_move)
+        self._clock_thread.start()
         self._pub_timer = rospy.Timer(rospy.Duration(1 / sc.f_pub), self._on_publish)
         self._cam_timer = rospy.Timer(rospy.Duration(1 / sc.camera.fps), self._on_camera)
 
@@ -171,9 +181,44 @@ class SimPairNode:
             f.pubs["odom"] = rospy.Publisher(f"{pre}odom", Odometry, queue_size=1)
             if n > 1:
                 f.pubs["error"] = rospy.Publisher(f"~{pre}formation_error", Pose2D, queue_size=1)
-            rospy.Subscriber(f"{pre}{cmd}", Twist, self._on_cmd, callback_args=f, queue_size=1)
+            f.subs["cmd"] = rospy.Subscriber(
+                f"{pre}{cmd}", Twist, self._on_cmd, callback_args=f, queue_size=1
+            )
             screen = leader_screen if i == 0 else f"{self.followers[i - 1].prefix}leader_screen/frame"
-            rospy.Subscriber(screen, Image, self._on_screen, callback_args=f, queue_size=1, buff_size=2**24)
+            f.subs["screen"] = rospy.Subscriber(
+                screen, Image, self._on_screen, callback_args=f, queue_size=1, buff_size=2**24
+            )
+
+    def _unwired(self) -> list[str]:
+        """The topics the loop needs that have no node at their other end yet."""
+        ends = [self.pub_leader_vel] + [
+            e for f in self.followers for e in (f.pubs["image"], *f.subs.values())
+        ]
+        return [e.resolved_name for e in ends if e.get_num_connections() < 1]
+
+    def _wait_until_wired(self) -> None:
+        """Hold the scenario at its start until its nodes are connected, at most ``~wait_for_nodes`` s.
+
+        A follower node that comes up late (importing and connecting takes seconds on a busy
+        machine) would otherwise find the leader already driving away, and a run in simulated
+        time would depend on how fast the machine started its nodes.
+        """
+        deadline = time.monotonic() + self._wait_s
+        missing = self._unwired()
+        while missing and time.monotonic() < deadline and not rospy.is_shutdown():
+            time.sleep(WIRE_POLL)
+            missing = self._unwired()
+        if missing:
+            rospy.logwarn(f"sim_pair: starting with nothing connected on {', '.join(missing)}")
+        else:
+            rospy.loginfo("sim_pair: every node is connected; the scenario starts")
+
+    def _start_wall(self) -> None:
+        """Wall-clock mode: the scenario's time counts from when its nodes are wired."""
+        self._wait_until_wired()
+        with self._lock:
+            self._t0 = rospy.get_time()
+            self._started = True
 
     def _on_cmd(self, msg: Twist, f: _Follower) -> None:
         with self._lock:
@@ -226,6 +271,9 @@ class SimPairNode:
 
     def _run_clock(self) -> None:
         """The simulated clock: a substep, then /clock, every SUBSTEP / ~speed seconds of wall time."""
+        self._clock_pub.publish(Clock(clock=rospy.Time.from_sec(0.0)))
+        self._wait_until_wired()
+        self._started = True
         period = SUBSTEP / self._speed
         next_wall = time.monotonic()
         while not rospy.is_shutdown():
@@ -247,6 +295,8 @@ class SimPairNode:
     def _on_move(self, _event: object) -> None:
         """Step the bodies in the simulator's substeps up to the clock (at most 0.1 s at once)."""
         with self._lock:
+            if not self._started:
+                return
             t = rospy.get_time() - self._t0
             self._t = t
             for _ in range(MAX_CATCH_UP):

@@ -13,6 +13,8 @@
   <arg name="sim_time" default="false"/>
   <arg name="speed" default="1.0"/>
   <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
+  <!-- wall seconds the scenario holds at its start for the other nodes to connect; 0: none -->
+  <arg name="wait_for_nodes" default="60"/>
   <arg name="column_design" default="leader"/>  <!-- leader | predecessor -->
   <arg name="relay" value="$(eval 'follower/relay' if arg('column_design') == 'leader' else '')"/>
   <arg name="plan" value="$(eval 'follower/plan' if arg('column_design') == 'leader' else '')"/>
@@ -24,6 +26,7 @@
     <param name="speed" value="$(arg speed)"/>
     <param name="stop_at_end" value="true"/>
     <param name="layout" value="$(arg layout)"/>
+    <param name="wait_for_nodes" value="$(arg wait_for_nodes)"/>
   </node>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>

@@ -8,12 +8,14 @@
   <arg name="sim_time" default="false"/>
   <arg name="speed" default="1.0"/>
   <arg name="layout" default=""/>  <!-- one screen layout file for every robot; empty: built-in -->
+  <arg name="wait_for_nodes" default="60"/>  <!-- wall s the scenario holds for the nodes to connect -->
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <include file="$(find oisac)/launch/sim_pair.launch">
     <arg name="scenario" value="$(arg scenario)"/>
     <arg name="sim_clock" value="$(arg sim_time)"/>
     <arg name="speed" value="$(arg speed)"/>
     <arg name="layout" value="$(arg layout)"/>
+    <arg name="wait_for_nodes" value="$(arg wait_for_nodes)"/>
   </include>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>
