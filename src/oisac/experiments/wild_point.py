@@ -13,7 +13,13 @@ whose v or omega differ from the sent one beyond quantisation (10 bits over +-v_
 in default mode, 8 bits in paper mode) or whose seq differs; for a torn frame either shown
 packet is right.
 
-Run ``python -m oisac.experiments.wild_point --frames N --seed S``.
+``exposure``: ``camera`` leaves the exposure to the wild camera's own auto-exposure, metered on
+the whole scene; ``screen`` has the follower meter it on the screen the receiver found
+(:class:`~oisac.sensing.exposure.ExposureControl`: a manual exposure while a screen is found,
+the camera's auto-exposure with a bracket of compensations while none is), one controller for
+the whole video, as a follower runs it.
+
+Run ``python -m oisac.experiments.wild_point --frames N --seed S [--exposure screen]``.
 """
 
 from __future__ import annotations
@@ -25,15 +31,27 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from oisac.errors import InputError
 from oisac.experiments.link_bench import LinkPoint
+from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
 from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
+from oisac.sensing.exposure import ExposureControl, ExposureRequest
 from oisac.sim.wild import WildCamera, WildConditions, WildPose, random_pose
 from oisac.sim.wild.pose import in_view
 
-__all__ = ["DISTANCES", "VIEW_ANGLES", "FrameRecord", "is_wrong", "main", "run_wild_point"]
+__all__ = [
+    "DISTANCES",
+    "EXPOSURES",
+    "VIEW_ANGLES",
+    "FrameRecord",
+    "exposed",
+    "is_wrong",
+    "main",
+    "run_wild_point",
+]
 
 DISTANCES = (0.5, 0.8, 1.0, 1.5, 1.8, 2.0, 2.5, 3.0)  # metres, at angle 0
 VIEW_ANGLES = (0.0, 20.0, 40.0, 50.0, 60.0, -60.0)  # degrees, at 1.0 m
@@ -41,6 +59,8 @@ VIEW_ANGLES = (0.0, 20.0, 40.0, 50.0, 60.0, -60.0)  # degrees, at 1.0 m
 CLIP_FRAMES = 20
 #: Bits per velocity value (the brief's quantisation: 10 in default mode, 8 in paper mode).
 VALUE_BITS = {Mode.DEFAULT: 10, Mode.PAPER: 8}
+#: Who sets the exposure: the camera's auto-exposure, or the follower metering on the screen.
+EXPOSURES = ("camera", "screen")
 
 
 @dataclass(frozen=True)
@@ -92,8 +112,12 @@ def run_frames(
     seed: Sequence[int],
     layout: ScreenLayout | None = None,
     torn: bool = True,
+    exposure: str = "camera",
 ) -> tuple[LinkPoint, list[FrameRecord]]:
     """:func:`run_wild_point` with every frame's record."""
+    if exposure not in EXPOSURES:
+        raise InputError(f"exposure must be one of {', '.join(EXPOSURES)}, got {exposure!r}")
+    control = ExposureControl() if exposure == "screen" else None
     link_mode = Mode.parse(mode)
     lay = layout or ScreenLayout.for_mode(link_mode)
     rng = np.random.default_rng(np.random.SeedSequence(list(seed)))
@@ -114,11 +138,16 @@ def run_frames(
         cond = WildConditions.randomised(rng, base=scene)
         if not torn:
             cond = replace(cond, tear_at=None)
+        if control is not None:
+            cond = exposed(cond, control.request())
         packet = _packet(rng, link_mode, limits)
         screen = renderer.render(packet)
         pose = _jitter(rng, pose, distance_m, camera)
         shot = camera.capture((old_screen, screen) if torn else (screen,), pose, cond)
         result = receiver.receive(shot.image)
+        if control is not None:  # the camera reports the exposure it used: time x gain
+            used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
+            control.update(GrayFrame(shot.image).full(), result.points, used)
         is_torn = shot.tear_row is not None
         if result.points is not None:
             errors.append(float(np.abs(np.asarray(result.points) - shot.points).max()))
@@ -137,6 +166,20 @@ def run_frames(
         )
         old_packet, old_screen = packet, screen
     return _point(link_mode, distance_m, angle_deg, frames, records, errors), records
+
+
+def exposed(cond: WildConditions, request: ExposureRequest) -> WildConditions:
+    """The wild camera's conditions for an image taken as ``request`` asks.
+
+    A manual request (exposure time x gain, ms) sets the exposure time up to the camera's
+    longest and the gain for the rest, up to its highest; an automatic one scales the
+    auto-exposure's target (exposure compensation), up to the clipping level.
+    """
+    if not request.manual:
+        return replace(cond, ae_target=min(1.0, cond.ae_target * request.value))
+    t = min(cond.max_exposure_ms, max(0.02, request.value))
+    gain = min(cond.max_gain, max(1.0, request.value / t))
+    return replace(cond, auto_exposure=False, exposure_ms=t, analog_gain=gain)
 
 
 def _point(
@@ -161,6 +204,7 @@ def run_wild_point(
     seed: Sequence[int],
     layout: ScreenLayout | None = None,
     torn: bool = True,
+    exposure: str = "camera",
 ) -> LinkPoint:
     """Measure one point through the wild camera.
 
@@ -173,11 +217,16 @@ def run_wild_point(
         layout: Screen layout (the mode's default if None).
         torn: Give the camera two screen frames (older, newer), so that ~30 % of the frames
             catch the change; else one.
+        exposure: ``camera`` (the camera's auto-exposure) or ``screen`` (the follower meters
+            the exposure on the screen it found; see the module doc).
 
     Returns:
         The point (``LinkPoint`` of :mod:`oisac.experiments.link_bench`, same meanings).
+
+    Raises:
+        InputError: An unknown ``exposure``.
     """
-    return run_frames(mode, distance_m, angle_deg, frames, seed, layout, torn)[0]
+    return run_frames(mode, distance_m, angle_deg, frames, seed, layout, torn, exposure)[0]
 
 
 def _fmt(x: float | None, spec: str) -> str:
@@ -220,6 +269,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--mode", default="default", choices=[m.value for m in Mode])
     ap.add_argument("--no-torn", action="store_true", help="one screen frame per camera frame")
     ap.add_argument(
+        "--exposure",
+        default="camera",
+        choices=EXPOSURES,
+        help="camera: the camera's auto-exposure (default); screen: the follower meters it on the screen",
+    )
+    ap.add_argument(
         "--points",
         nargs="+",
         metavar="D,A",
@@ -238,12 +293,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     for d, a in tasks:
         if (d, a) not in done:  # 1.0 m, 0 deg heads both tables: measured once
             seed = [args.seed, round(d * 1000), round(a * 1000) + 100000]
-            done[d, a] = run_frames(args.mode, d, a, args.frames, seed, torn=not args.no_torn)
+            done[d, a] = run_frames(
+                args.mode, d, a, args.frames, seed, torn=not args.no_torn, exposure=args.exposure
+            )
             records += done[d, a][1]
         point, recs = done[d, a]
         points.append(point)
         torn_counts.append(sum(r.torn for r in recs))
-    print(f"## Wild camera, {args.mode} mode, {args.frames} frames a point, seed {args.seed}\n")
+    print(
+        f"## Wild camera, {args.mode} mode, {args.frames} frames a point, seed {args.seed}, "
+        f"exposure by the {args.exposure}\n"
+    )
     print(format_points(points, torn_counts))
     print("\n### Lost frames by condition (all points)\n")
     print(format_breakdown(records))
