@@ -29,7 +29,7 @@ def _image(screen: int, bright: int, bright_share: float = 0.05) -> np.ndarray:
 def test_a_found_screen_gets_the_manual_exposure_that_puts_its_bright_end_on_the_target():
     ctl = ExposureControl()
     assert ctl.request() == ExposureRequest(False, 1.0)  # the camera's own auto-exposure at first
-    ctl.update(_image(90, 180), POINTS, 40.0)  # its 98th percentile is the bright rows: 180
+    ctl.update(_image(90, 180), POINTS, 40.0, True)  # its 98th percentile is the bright rows: 180
     req = ctl.request()
     assert req.manual and req.value == pytest.approx(40.0 * (200.0 / 180.0) ** 2.2, rel=1e-9)
     assert ctl.locked
@@ -37,13 +37,13 @@ def test_a_found_screen_gets_the_manual_exposure_that_puts_its_bright_end_on_the
 
 def test_a_clipped_screen_halves_the_exposure_and_a_dark_one_at_most_doubles_it():
     ctl = ExposureControl()
-    ctl.update(_image(120, 255, 0.10), POINTS, 80.0)  # 10% of the screen clipped
+    ctl.update(_image(120, 255, 0.10), POINTS, 80.0, True)  # 10% of the screen clipped
     assert ctl.request() == ExposureRequest(True, 40.0)
-    ctl.update(_image(30, 40), POINTS, 40.0)  # (200 / 40)^2.2 = 34: capped at 2x
+    ctl.update(_image(30, 40), POINTS, 40.0, True)  # (200 / 40)^2.2 = 34: capped at 2x
     assert ctl.request() == ExposureRequest(True, 80.0)
     img = _image(30, 249, 0.05)
     img[150:152, 200:441] = 255  # 1.1% clipped: under 2%, metered on its bright end (249)
-    ctl.update(img, POINTS, 10.0)
+    ctl.update(img, POINTS, 10.0, True)
     assert ctl.request().value == pytest.approx(10.0 * (200.0 / 249.0) ** 2.2, rel=1e-9)
 
 
@@ -54,28 +54,43 @@ def test_without_a_screen_the_bracket_runs_in_turn_and_the_lock_outlives_the_scr
     seen = []
     for _ in range(5):
         seen.append(ctl.request().value)
-        ctl.update(img, None, 50.0)
+        ctl.update(img, None, 50.0, False)
     assert seen == [1.0, 0.25, 1.0, 2.5, 1.0]
-    ctl.update(img, POINTS, 50.0)
+    ctl.update(img, POINTS, 50.0, True)
     held = ctl.request()
     for _ in range(3):  # three images without the screen keep the lock
-        ctl.update(img, None, 50.0)
+        ctl.update(img, None, 50.0, False)
         assert ctl.request() == held
-    ctl.update(img, None, 50.0)  # the fourth gives the exposure back to the camera
+    ctl.update(img, None, 50.0, False)  # the fourth gives the exposure back to the camera
     assert ctl.request() == ExposureRequest(False, 1.0) and not ctl.locked
-    ctl.update(img, POINTS, 50.0)
+    ctl.update(img, POINTS, 50.0, True)
     ctl.reset()
     assert not ctl.locked and ctl.request() == ExposureRequest(False, 1.0)
 
 
+def test_a_screen_found_but_not_decoded_steers_the_exposure_only_once_nothing_decodes():
+    ctl = ExposureControl(ExposureParams(hold_frames=2))
+    ctl.update(_image(90, 180), None, 40.0, False)
+    ctl.update(_image(90, 180), POINTS, 40.0, False)  # nothing decoded yet: a found screen is metered
+    assert ctl.request().value == pytest.approx(40.0 * (200.0 / 180.0) ** 2.2, rel=1e-9)
+    ctl.update(_image(90, 200), POINTS, 40.0, True)  # the leader decodes: exposure 40 held
+    assert ctl.request() == ExposureRequest(True, 40.0)
+    poster = _image(30, 60)  # a dark look-alike found, not decoded: it does not steer
+    for _ in range(2):
+        ctl.update(poster, POINTS, 40.0, False)
+        assert ctl.request() == ExposureRequest(True, 40.0)
+    ctl.update(poster, POINTS, 40.0, False)  # the third image without a packet: metered on it
+    assert ctl.request() == ExposureRequest(True, 80.0)
+
+
 def test_a_screen_too_small_or_outside_the_image_leaves_the_exposure_as_it_is():
     ctl = ExposureControl()
-    ctl.update(_image(90, 180), POINTS, 40.0)
+    ctl.update(_image(90, 180), POINTS, 40.0, True)
     held = ctl.request()
     tiny = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.0], [12.0, 12.0]])
-    ctl.update(_image(90, 180), tiny, 40.0)
+    ctl.update(_image(90, 180), tiny, 40.0, True)
     assert ctl.request() == held
-    ctl.update(_image(90, 180), POINTS + 2000.0, 40.0)
+    ctl.update(_image(90, 180), POINTS + 2000.0, 40.0, True)
     assert ctl.request() == held
 
 
@@ -101,11 +116,11 @@ def test_bad_updates_are_refused_in_one_line():
     ctl = ExposureControl()
     img = _image(90, 180)
     for args, words in [
-        ((img.astype(np.float32), POINTS, 1.0), "uint8 grey image"),
-        ((img, POINTS, 0.0), "positive number"),
-        ((img, POINTS, float("inf")), "finite"),
-        ((img, POINTS[:3], 1.0), "(4, 2)"),
-        ((img, np.full((4, 2), np.nan), 1.0), "finite (4, 2)"),
+        ((img.astype(np.float32), POINTS, 1.0, True), "uint8 grey image"),
+        ((img, POINTS, 0.0, True), "positive number"),
+        ((img, POINTS, float("inf"), True), "finite"),
+        ((img, POINTS[:3], 1.0, True), "(4, 2)"),
+        ((img, np.full((4, 2), np.nan), 1.0, False), "finite (4, 2)"),
     ]:
         with pytest.raises(InputError, match=words.replace("(", r"\(").replace(")", r"\)")):
             ctl.update(*args)
@@ -144,7 +159,7 @@ def _dim_room_clip(control: ExposureControl | None) -> tuple[list[bool], float]:
         result = rx.receive(shot.image)
         used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
         if control is not None:
-            control.update(GrayFrame(shot.image).full(), result.points, used)
+            control.update(GrayFrame(shot.image).full(), result.points, used, result.packet is not None)
         got.append(result.packet is not None and result.packet.seq == i)
     return got, used
 

@@ -147,7 +147,7 @@ def run_frames(
         result = receiver.receive(shot.image)
         if control is not None:  # the camera reports the exposure it used: time x gain
             used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
-            control.update(GrayFrame(shot.image).full(), result.points, used)
+            control.update(GrayFrame(shot.image).full(), result.points, used, result.packet is not None)
         is_torn = shot.tear_row is not None
         if result.points is not None:
             errors.append(float(np.abs(np.asarray(result.points) - shot.points).max()))

@@ -6,11 +6,16 @@ and a screen in front of a window is dark and low in contrast. On the wild camer
 about a third of the frames lost at 1.0 m. :class:`ExposureControl` closes a loop around the
 camera instead, as machine-vision systems that read fiducials do:
 
-- while a screen is found (the receiver's ``RxResult.points``, decoded or not), it sets a
-  *manual* exposure from the one the camera reports for that image, scaled so that the bright
-  end of the screen (its ``percentile``-th grey level) lands on ``target_level``; a screen with
-  more than ``clip_fraction`` of its pixels clipped gets ``clip_step`` of the exposure;
-- the lock outlives the screen by ``hold_frames`` images (a blurred or covered frame keeps it);
+- while a screen decodes, it sets a *manual* exposure from the one the camera reports for
+  that image, scaled so that the bright end of the screen (its ``percentile``-th grey level)
+  lands on ``target_level``; a screen with more than ``clip_fraction`` of its pixels clipped
+  gets ``clip_step`` of the exposure;
+- a screen found but not decoded (``RxResult.points`` without a packet: a clipped or dark
+  leader, or a look-alike) is metered only once no packet has decoded for ``hold_frames``
+  images, so that a poster or a second screen cannot steer the exposure away from a leader
+  that reads;
+- the lock outlives the last decoded packet by ``hold_frames`` images (a blurred or covered
+  frame keeps it);
 - with no screen, the camera's auto-exposure runs, with its target scaled in turn by the
   factors of ``bracket`` (exposure compensation), one image each, so that a screen the room's
   metering clips (or darkens) is caught by a shorter (or longer) exposure.
@@ -118,12 +123,12 @@ class ExposureControl:
     def __init__(self, params: ExposureParams | None = None) -> None:
         self.params = params or ExposureParams()
         self._locked: float | None = None
-        self._missed = 0
+        self._missed = self.params.hold_frames + 1  # images since the last decoded packet
         self._turn = 0
 
     def reset(self) -> None:
         """Forget the lock: back to the camera's own auto-exposure."""
-        self._locked, self._missed, self._turn = None, 0, 0
+        self._locked, self._missed, self._turn = None, self.params.hold_frames + 1, 0
 
     @property
     def locked(self) -> bool:
@@ -136,13 +141,14 @@ class ExposureControl:
             return ExposureRequest(True, self._locked)
         return ExposureRequest(False, self.params.bracket[self._turn % len(self.params.bracket)])
 
-    def update(self, gray: np.ndarray, points: np.ndarray | None, exposure: float) -> None:
+    def update(self, gray: np.ndarray, points: np.ndarray | None, exposure: float, decoded: bool) -> None:
         """Take one image's outcome.
 
         Args:
             gray: (H, W) uint8 grey image the receiver read.
             points: (4, 2) marker centres A, B, C, D the receiver found (raw pixels), or None.
             exposure: The exposure the camera reports for this image (> 0, its own unit).
+            decoded: The receiver accepted the packet of the screen at ``points``.
 
         Raises:
             InputError: A wrong image, points or exposure.
@@ -153,20 +159,19 @@ class ExposureControl:
             raise InputError(f"the camera's exposure must be a positive number, got {exposure!r}")
         if not math.isfinite(exposure):
             raise InputError(f"the camera's exposure must be finite, got {exposure!r}")
-        if points is None:
-            self._missed += 1
-            if self._locked is not None and self._missed > self.params.hold_frames:
-                self._locked, self._turn = None, 0
-            elif self._locked is None:
-                self._turn += 1
-            return
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.shape != (4, 2) or not np.isfinite(pts).all():
+        pts = None if points is None else np.asarray(points, dtype=np.float64)
+        if pts is not None and (pts.shape != (4, 2) or not np.isfinite(pts).all()):
             raise InputError(f"the screen's points must be a finite (4, 2) array, got shape {pts.shape}")
-        self._missed = 0
-        factor = self._factor(gray, pts)
-        if factor is not None:
-            self._locked = float(exposure) * factor
+        hold = self.params.hold_frames
+        self._missed = 0 if decoded else self._missed + 1
+        if pts is not None and (decoded or self._missed > hold):
+            factor = self._factor(gray, pts)
+            if factor is not None:
+                self._locked = float(exposure) * factor
+        elif self._locked is not None and self._missed > hold:
+            self._locked, self._turn = None, 0
+        elif self._locked is None:
+            self._turn += 1
 
     def _factor(self, gray: np.ndarray, points: np.ndarray) -> float | None:
         """The exposure factor that puts the screen's bright end on the target, or None."""
