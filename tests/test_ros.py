@@ -521,3 +521,65 @@ def test_run_log_exports_to_a_bag_and_reads_back(tmp_path):
     assert [round(v, 5) for v in cmds] == [round(float(r["v_f"]), 5) for r in rows]
     (tmp_path / "bad.csv").write_text("t,x\n0,1\n")
     assert main(["export-bag", str(tmp_path / "bad.csv"), "-o", str(tmp_path / "b.bag")]) == 2
+
+
+def test_the_follower_node_meters_the_cameras_exposure_on_the_screen_it_decodes(ros_env):
+    """~exposure_control: the driver's exposure in, the control's request for the next image out."""
+    from sensor_msgs.msg import CameraInfo, Image
+    from std_msgs.msg import Float32, Float32MultiArray
+
+    from oisac.link.images import GrayFrame
+    from oisac.link.packet import Packet
+    from oisac.link.receiver import Receiver
+    from oisac.link.transmitter import FrameRenderer
+    from oisac.sensing.exposure import ExposureControl
+    from oisac.sensing.geometry import RelativePose
+    from oisac.sim.camera_model import CameraEffects, CameraModel
+
+    _, start = ros_env
+    start(
+        "oisac.ros.follower_node",
+        "metering",
+        exposure_control="true",
+        image_topic="meter/image",
+        camera_info_topic="meter/info",
+        camera_exposure_topic="meter/exposure",
+        cmd_topic="meter/cmd",
+    )
+    bad = start("oisac.ros.follower_node", "bad_metering", exposure_control="maybe", cmd_topic="bad/cmd")
+    intr = CameraIntrinsics.default()
+    effects = CameraEffects(defocus_sigma_px=0.5, motion_blur_px=0.0, noise_sigma=2.0, jpeg_quality=None)
+    shot = CameraModel(np.random.default_rng(3), intrinsics=intr).capture(
+        FrameRenderer().render(Packet(0.2, 0.0, 7)), RelativePose(1.0, 0.0, 0.0), effects
+    )
+    # what the node must compute: the same receiver and control on the same image
+    result = Receiver(intrinsics=intr).receive(shot.image)
+    assert result.packet is not None
+    control = ExposureControl()
+    control.update(GrayFrame(shot.image).full(), result.points, 40.0, True)
+    expected = control.request()
+    assert expected.manual and expected.value != 40.0
+    requests: list[tuple[float, ...]] = []
+    rospy.Subscriber(
+        "/metering/exposure_request",
+        Float32MultiArray,
+        lambda m: requests.append(tuple(m.data)),
+        queue_size=10,
+    )
+    info = rospy.Publisher("/meter/info", CameraInfo, queue_size=1, latch=True)
+    exposure = rospy.Publisher("/meter/exposure", Float32, queue_size=1, latch=True)
+    images = rospy.Publisher("/meter/image", Image, queue_size=1)
+    for pub in (info, exposure, images):
+        _wait_for_subscriber(pub)
+    info.publish(intrinsics_to_camera_info(intr))
+    exposure.publish(Float32(data=40.0))
+    time.sleep(1.0)
+    deadline = time.monotonic() + 20
+    while len(requests) < 3 and time.monotonic() < deadline:
+        images.publish(array_to_image(shot.image))
+        time.sleep(0.2)
+    assert requests, "no exposure request"
+    for manual, value in requests:  # each the driver's 40 scaled for the screen in that image
+        assert manual == 1.0 and value == pytest.approx(expected.value, rel=0.02)
+    assert bad.wait(timeout=30) != 0
+    assert bad.stderr is not None and b"~exposure_control must be true or false" in bad.stderr.read()

@@ -42,6 +42,9 @@ its feed-forward; see :mod:`oisac.control.column`; and on ``~plan``, ``[v, lead]
 stop of the robot ahead still to come, for its screen node's ``~plan_topic``, see
 :mod:`oisac.control.preview`). A plan packet on the screen ahead (a leader whose planner shows
 its next speed change) caps the oisac follower's feed-forward from the moment it is due.
+``~exposure_control`` (false): meter the camera's exposure on the leader's screen, reading the
+driver's exposure on ``~camera_exposure_topic`` and publishing ``~exposure_request``; see
+:mod:`oisac.ros.exposure`.
 """
 
 from __future__ import annotations
@@ -72,6 +75,7 @@ from oisac.link.packet import Mode
 from oisac.link.receiver import Receiver, RxResult
 from oisac.ros.convert import camera_info_to_intrinsics, image_to_array
 from oisac.ros.decode_worker import LatestWorker
+from oisac.ros.exposure import ExposureLink, exposure_enabled
 from oisac.ros.keys import key_max_lead, link_key_and_clock
 from oisac.ros.layout_param import layout_param
 from oisac.sensing.camera import CameraIntrinsics
@@ -184,6 +188,7 @@ class FollowerNode:
         self.pub_plan = (
             rospy.Publisher("~plan", Float32MultiArray, queue_size=1) if self.config.column.relays else None
         )
+        self.exposure = ExposureLink() if exposure_enabled() else None
         self._worker.start()
         rospy.on_shutdown(self.shutdown)
         rospy.Subscriber(
@@ -245,10 +250,13 @@ class FollowerNode:
         if receiver is None:
             return
         try:
-            result = receiver.receive(image_to_array(msg))
+            image = image_to_array(msg)
+            result = receiver.receive(image)
         except OisacError as err:
             rospy.logwarn_throttle(5, f"image skipped: {err}")
             return
+        if self.exposure is not None:
+            self.exposure.after_decode(image, result)
         now = rospy.get_time()  # received: when the decode finished, on the node's clock
         late = now - arrival > self.config.hold_time
         with self._lock:

@@ -10,6 +10,9 @@
   <arg name="key_clock" default="wall"/>        <!-- wall | ros (bag playback with /clock) -->
   <arg name="layout" default=""/>              <!-- screen layout file (oisac layout); empty: built-in -->
   <arg name="column_design" default="predecessor"/>  <!-- predecessor | leader (publish ~relay) -->
+  <!-- meter the camera's exposure on the screen: the driver's exposure in, ~exposure_request out -->
+  <arg name="exposure_control" default="false"/>
+  <arg name="camera_exposure_topic" default="camera/rgb/exposure"/>
   <node pkg="oisac" type="follower_node" name="follower" output="screen">
     <param name="follower" value="$(arg follower)"/>
     <param name="mode" value="$(arg mode)"/>
@@ -21,5 +24,7 @@
     <param name="key_clock" value="$(arg key_clock)"/>
     <param name="layout" value="$(arg layout)"/>
     <param name="column_design" value="$(arg column_design)"/>
+    <param name="exposure_control" value="$(arg exposure_control)"/>
+    <param name="camera_exposure_topic" value="$(arg camera_exposure_topic)"/>
   </node>
 </launch>
