@@ -171,3 +171,18 @@ def test_in_a_dim_room_the_camera_clips_the_screen_and_metering_on_the_screen_re
     assert not by_screen[0]  # the first image is the camera's own
     assert sum(by_screen[3:]) == 9  # from the bracket's short exposure on, every packet
     assert screen_exposure < camera_exposure / 3
+
+
+def test_the_wild_harness_runs_with_either_exposure_and_refuses_an_unknown_one(capsys):
+    from oisac.experiments import wild_point
+
+    wild_point.main(["--frames", "4", "--seed", "5", "--points", "1.0,0", "--exposure", "screen"])
+    out = capsys.readouterr().out
+    assert "seed 5, exposure by the screen" in out
+    row = next(line for line in out.splitlines() if line.startswith("| 1 | 0 | 4 |"))
+    assert int(row.split("|")[4]) == 4  # four frames in view, decoded or not
+    with pytest.raises(InputError, match="exposure must be one of camera, screen"):
+        wild_point.run_frames("default", 1.0, 0.0, 1, [1], exposure="sun")
+    with pytest.raises(SystemExit):
+        wild_point.main(["--exposure", "sun"])
+    assert "invalid choice: 'sun'" in capsys.readouterr().err
