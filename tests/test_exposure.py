@@ -58,10 +58,10 @@ def test_without_a_screen_the_bracket_runs_in_turn_and_the_lock_outlives_the_scr
     assert seen == [1.0, 0.25, 1.0, 2.5, 1.0]
     ctl.update(img, POINTS, 50.0, True)
     held = ctl.request()
-    for _ in range(3):  # three images without the screen keep the lock
+    for _ in range(2):  # the next two images without the screen keep the lock: 3 taken with it
         ctl.update(img, None, 50.0, False)
         assert ctl.request() == held
-    ctl.update(img, None, 50.0, False)  # the fourth gives the exposure back to the camera
+    ctl.update(img, None, 50.0, False)  # the third in a row gives the exposure back to the camera
     assert ctl.request() == ExposureRequest(False, 1.0) and not ctl.locked
     ctl.update(img, POINTS, 50.0, True)
     ctl.reset()
@@ -76,10 +76,9 @@ def test_a_screen_found_but_not_decoded_steers_the_exposure_only_once_nothing_de
     ctl.update(_image(90, 200), POINTS, 40.0, True)  # the leader decodes: exposure 40 held
     assert ctl.request() == ExposureRequest(True, 40.0)
     poster = _image(30, 60)  # a dark look-alike found, not decoded: it does not steer
-    for _ in range(2):
-        ctl.update(poster, POINTS, 40.0, False)
-        assert ctl.request() == ExposureRequest(True, 40.0)
-    ctl.update(poster, POINTS, 40.0, False)  # the third image without a packet: metered on it
+    ctl.update(poster, POINTS, 40.0, False)
+    assert ctl.request() == ExposureRequest(True, 40.0)
+    ctl.update(poster, POINTS, 40.0, False)  # the second image in a row without a packet: metered
     assert ctl.request() == ExposureRequest(True, 80.0)
 
 
@@ -117,6 +116,8 @@ def test_bad_updates_are_refused_in_one_line():
     img = _image(90, 180)
     for args, words in [
         ((img.astype(np.float32), POINTS, 1.0, True), "uint8 grey image"),
+        ((img[:0], POINTS, 1.0, True), "non-empty"),
+        ((img, POINTS, 1.0, "yes"), "decoded must be True or False"),
         ((img, POINTS, 0.0, True), "positive number"),
         ((img, POINTS, float("inf"), True), "finite"),
         ((img, POINTS[:3], 1.0, True), "(4, 2)"),

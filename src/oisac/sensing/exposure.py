@@ -56,8 +56,9 @@ class ExposureParams:
             screen half covered cannot throw the exposure far.
         gamma: Encoding gamma the grey levels are undone with (2.2: sRGB, as webcams and the
             Kinect's RGB stream encode).
-        hold_frames: Images without a screen that keep the manual exposure, then the camera's
-            auto-exposure takes over again.
+        hold_frames: Images after the last decoded packet that are still taken with its manual
+            exposure: the control gives the exposure back to the camera (and meters a screen
+            that does not decode) on the ``hold_frames``-th image in a row without a packet.
         bracket: Auto-exposure target factors tried in turn, one image each, while no screen
             is found (1.0: the camera's own metering).
         min_pixels: Fewest screen pixels metered; a smaller screen leaves the exposure as it is.
@@ -112,6 +113,13 @@ class ExposureRequest:
     manual: bool
     value: float
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.manual, bool):
+            raise InputError(f"ExposureRequest.manual must be True or False, got {self.manual!r}")
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise InputError(f"ExposureRequest.value must be a positive finite number, got {v!r}")
+
 
 class ExposureControl:
     """Meters the camera's exposure on the screen the receiver found (see the module doc).
@@ -121,14 +129,16 @@ class ExposureControl:
     """
 
     def __init__(self, params: ExposureParams | None = None) -> None:
+        if params is not None and not isinstance(params, ExposureParams):
+            raise InputError(f"params must be ExposureParams, got {type(params).__name__}")
         self.params = params or ExposureParams()
         self._locked: float | None = None
-        self._missed = self.params.hold_frames + 1  # images since the last decoded packet
+        self._missed = self.params.hold_frames  # images in a row without a decoded packet
         self._turn = 0
 
     def reset(self) -> None:
         """Forget the lock: back to the camera's own auto-exposure."""
-        self._locked, self._missed, self._turn = None, self.params.hold_frames + 1, 0
+        self._locked, self._missed, self._turn = None, self.params.hold_frames, 0
 
     @property
     def locked(self) -> bool:
@@ -153,8 +163,10 @@ class ExposureControl:
         Raises:
             InputError: A wrong image, points or exposure.
         """
-        if not isinstance(gray, np.ndarray) or gray.ndim != 2 or gray.dtype != np.uint8:
-            raise InputError("the exposure control needs an (H, W) uint8 grey image")
+        if not isinstance(gray, np.ndarray) or gray.ndim != 2 or gray.dtype != np.uint8 or gray.size == 0:
+            raise InputError("the exposure control needs a non-empty (H, W) uint8 grey image")
+        if not isinstance(decoded, (bool, np.bool_)):
+            raise InputError(f"decoded must be True or False, got {decoded!r}")
         if isinstance(exposure, bool) or not isinstance(exposure, (int, float)) or not exposure > 0:
             raise InputError(f"the camera's exposure must be a positive number, got {exposure!r}")
         if not math.isfinite(exposure):
@@ -164,11 +176,11 @@ class ExposureControl:
             raise InputError(f"the screen's points must be a finite (4, 2) array, got shape {pts.shape}")
         hold = self.params.hold_frames
         self._missed = 0 if decoded else self._missed + 1
-        if pts is not None and (decoded or self._missed > hold):
+        if pts is not None and (decoded or self._missed >= hold):
             factor = self._factor(gray, pts)
             if factor is not None:
                 self._locked = float(exposure) * factor
-        elif self._locked is not None and self._missed > hold:
+        elif self._locked is not None and self._missed >= hold:
             self._locked, self._turn = None, 0
         elif self._locked is None:
             self._turn += 1
