@@ -35,12 +35,29 @@ def test_a_found_screen_gets_the_manual_exposure_that_puts_its_bright_end_on_the
     assert ctl.locked
 
 
+def test_a_manual_request_asks_for_at_most_8_ms_and_the_harness_makes_up_the_rest_with_gain():
+    ctl = ExposureControl()
+    ctl.update(_image(90, 200), POINTS, 5.0, True)  # 5 ms x gain 1: under the 8 ms, all of it time
+    assert ctl.request() == ExposureRequest(True, 5.0, 5.0)
+    ctl.update(_image(90, 200), POINTS, 100.0, True)
+    req = ctl.request()
+    assert req == ExposureRequest(True, 100.0, 8.0)
+    cond = exposed(WildConditions(), req)  # max gain 16: 8 ms x 12.5
+    assert (cond.auto_exposure, cond.exposure_ms, cond.analog_gain) == (False, 8.0, 12.5)
+    cond = exposed(WildConditions(), ExposureRequest(True, 200.0, 8.0))  # 8 x 25 is past gain 16
+    assert (cond.exposure_ms, cond.analog_gain) == (12.5, 16.0)
+    assert exposed(WildConditions(), ExposureRequest(True, 20.0)).exposure_ms == 20.0  # no time named
+    for bad in [(False, 1.0, 5.0), (True, 10.0, 20.0), (True, 10.0, 0.0)]:
+        with pytest.raises(InputError, match=r"ExposureRequest\.time_ms"):
+            ExposureRequest(*bad)
+
+
 def test_a_clipped_screen_halves_the_exposure_and_a_dark_one_at_most_doubles_it():
     ctl = ExposureControl()
     ctl.update(_image(120, 255, 0.10), POINTS, 80.0, True)  # 10% of the screen clipped
-    assert ctl.request() == ExposureRequest(True, 40.0)
+    assert ctl.request() == ExposureRequest(True, 40.0, 8.0)
     ctl.update(_image(30, 40), POINTS, 40.0, True)  # (200 / 40)^2.2 = 34: capped at 2x
-    assert ctl.request() == ExposureRequest(True, 80.0)
+    assert ctl.request() == ExposureRequest(True, 80.0, 8.0)
     img = _image(30, 249, 0.05)
     img[150:152, 200:441] = 255  # 1.1% clipped: under 2%, metered on its bright end (249)
     ctl.update(img, POINTS, 10.0, True)
@@ -74,12 +91,12 @@ def test_a_screen_found_but_not_decoded_steers_the_exposure_only_once_nothing_de
     ctl.update(_image(90, 180), POINTS, 40.0, False)  # nothing decoded yet: a found screen is metered
     assert ctl.request().value == pytest.approx(40.0 * (200.0 / 180.0) ** 2.2, rel=1e-9)
     ctl.update(_image(90, 200), POINTS, 40.0, True)  # the leader decodes: exposure 40 held
-    assert ctl.request() == ExposureRequest(True, 40.0)
+    assert ctl.request() == ExposureRequest(True, 40.0, 8.0)
     poster = _image(30, 60)  # a dark look-alike found, not decoded: it does not steer
     ctl.update(poster, POINTS, 40.0, False)
-    assert ctl.request() == ExposureRequest(True, 40.0)
+    assert ctl.request() == ExposureRequest(True, 40.0, 8.0)
     ctl.update(poster, POINTS, 40.0, False)  # the second image in a row without a packet: metered
-    assert ctl.request() == ExposureRequest(True, 80.0)
+    assert ctl.request() == ExposureRequest(True, 80.0, 8.0)
 
 
 def test_a_screen_too_small_or_outside_the_image_leaves_the_exposure_as_it_is():

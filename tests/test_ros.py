@@ -579,7 +579,8 @@ def test_the_follower_node_meters_the_cameras_exposure_on_the_screen_it_decodes(
         images.publish(array_to_image(shot.image))
         time.sleep(0.2)
     assert requests, "no exposure request"
-    for manual, value in requests:  # each the driver's 40 scaled for the screen in that image
+    for manual, value, time_ms in requests:  # each the driver's 40 scaled for the screen in that image
         assert manual == 1.0 and value == pytest.approx(expected.value, rel=0.02)
+        assert time_ms == pytest.approx(min(value, 8.0))  # at most 8 ms, the gain for the rest
     assert bad.wait(timeout=30) != 0
     assert bad.stderr is not None and b"~exposure_control must be true or false" in bad.stderr.read()

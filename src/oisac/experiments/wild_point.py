@@ -171,13 +171,15 @@ def run_frames(
 def exposed(cond: WildConditions, request: ExposureRequest) -> WildConditions:
     """The wild camera's conditions for an image taken as ``request`` asks.
 
-    A manual request (exposure time x gain, ms) sets the exposure time up to the camera's
-    longest and the gain for the rest, up to its highest; an automatic one scales the
+    A manual request (exposure time x gain, ms) sets the exposure time it asks for (all of the
+    exposure if it names none), longer where the camera's highest gain cannot make up the rest,
+    and up to the camera's longest; the gain makes up the rest. An automatic one scales the
     auto-exposure's target (exposure compensation), up to the clipping level.
     """
     if not request.manual:
         return replace(cond, ae_target=min(1.0, cond.ae_target * request.value))
-    t = min(cond.max_exposure_ms, max(0.02, request.value))
+    asked = request.value if request.time_ms is None else request.time_ms
+    t = min(cond.max_exposure_ms, max(0.02, asked, request.value / cond.max_gain))
     gain = min(cond.max_gain, max(1.0, request.value / t))
     return replace(cond, auto_exposure=False, exposure_ms=t, analog_gain=gain)
 

@@ -5,9 +5,10 @@ screen (:class:`oisac.sensing.exposure.ExposureControl`). It reads the exposure 
 from ``~camera_exposure_topic`` (std_msgs/Float32, default ``camera/rgb/exposure``: the newest
 image's exposure in the driver's own unit, e.g. exposure time in ms times analog gain) and, after
 every decoded image, publishes what the camera should do next on ``~exposure_request``
-(std_msgs/Float32MultiArray ``[manual, value]``: ``manual`` 1 and ``value`` the exposure to set
-in the same unit; or ``manual`` 0 and ``value`` the factor to scale the driver's auto-exposure
-target by, 1.0 being its own metering). A small bridge to the driver applies it: for UVC cameras
+(std_msgs/Float32MultiArray ``[manual, value, time_ms]``: ``manual`` 1, ``value`` the exposure
+to set in the same unit and ``time_ms`` the exposure time to set it with, the gain making up the
+rest; or ``manual`` 0 and ``value`` the factor to scale the driver's auto-exposure target by,
+1.0 being its own metering, and ``time_ms`` 0). A small bridge to the driver applies it: for UVC cameras
 ``exposure_auto`` and ``exposure_absolute`` (V4L2 controls, e.g. through ``v4l2-ctl`` or a
 driver's dynamic_reconfigure), for OpenNI cameras ``auto_exposure`` and ``exposure``. Until a
 report arrives the control waits (a warning every 10 s): without the driver's exposure there
@@ -77,4 +78,5 @@ class ExposureLink:
             return  # (the receiver refuses such images before this is reached)
         self.control.update(np.ascontiguousarray(gray), result.points, used, result.packet is not None)
         req = self.control.request()
-        self.pub.publish(Float32MultiArray(data=[1.0 if req.manual else 0.0, float(req.value)]))
+        time_ms = 0.0 if req.time_ms is None else float(req.time_ms)
+        self.pub.publish(Float32MultiArray(data=[1.0 if req.manual else 0.0, float(req.value), time_ms]))

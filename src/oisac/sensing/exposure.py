@@ -62,6 +62,10 @@ class ExposureParams:
         bracket: Auto-exposure target factors tried in turn, one image each, while no screen
             is found (1.0: the camera's own metering).
         min_pixels: Fewest screen pixels metered; a smaller screen leaves the exposure as it is.
+        max_time_ms: Longest exposure time a manual request asks for, ms; the rest of the
+            exposure is gain. 8 ms is half a 60 Hz refresh: a shorter exposure catches fewer
+            of the screen's changes (a frame exposed across one blends two packets) and
+            smears less under motion, at the price of the gain's noise.
     """
 
     target_level: float = 200.0
@@ -74,6 +78,7 @@ class ExposureParams:
     hold_frames: int = 10
     bracket: tuple[float, ...] = (1.0, 0.25, 1.0, 2.5)
     min_pixels: int = 20
+    max_time_ms: float = 8.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -93,6 +98,7 @@ class ExposureParams:
             "hold_frames": self.hold_frames >= 0 and float(self.hold_frames).is_integer(),
             "bracket": len(self.bracket) >= 1 and all(0.01 <= b <= 100.0 for b in self.bracket),
             "min_pixels": self.min_pixels >= 1 and float(self.min_pixels).is_integer(),
+            "max_time_ms": 0.01 <= self.max_time_ms <= 1000.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -106,12 +112,16 @@ class ExposureRequest:
     Attributes:
         manual: True: a manual exposure of ``value``; False: the camera's auto-exposure, its
             target scaled by ``value`` (exposure compensation; 1.0 is the camera's own).
-        value: The exposure (the camera's own unit, e.g. exposure time times gain, as it
+        value: The exposure (the camera's own unit, exposure time in ms times gain, as it
             reports it), or the compensation factor.
+        time_ms: With ``manual``, the exposure time to set, ms (the gain is then
+            ``value / time_ms``; a camera whose gain cannot reach that lengthens the time); None
+            lets the camera split the exposure, and is the only value an automatic request has.
     """
 
     manual: bool
     value: float
+    time_ms: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.manual, bool):
@@ -119,6 +129,13 @@ class ExposureRequest:
         v = self.value
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise InputError(f"ExposureRequest.value must be a positive finite number, got {v!r}")
+        t = self.time_ms
+        if t is None:
+            return
+        if not self.manual:
+            raise InputError("ExposureRequest.time_ms is for manual requests only")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and 0 < t <= v):
+            raise InputError(f"ExposureRequest.time_ms must be in (0, value], got {t!r}")
 
 
 class ExposureControl:
@@ -148,7 +165,7 @@ class ExposureControl:
     def request(self) -> ExposureRequest:
         """The exposure to use for the next image."""
         if self._locked is not None:
-            return ExposureRequest(True, self._locked)
+            return ExposureRequest(True, self._locked, min(self._locked, self.params.max_time_ms))
         return ExposureRequest(False, self.params.bracket[self._turn % len(self.params.bracket)])
 
     def update(self, gray: np.ndarray, points: np.ndarray | None, exposure: float, decoded: bool) -> None:
