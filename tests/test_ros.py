@@ -337,28 +337,29 @@ def _short_scenario(tmp_path):
     return short
 
 
-def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(tmp_path):
+def _roslaunch_short(tmp_path, launch_file: str, *args: str, timeout: float = 120) -> str:
+    """``roslaunch oisac launch_file`` on the short scenario, on a master of its own: its output.
+
+    (roslaunch starts the master: nothing the other tests left on theirs, and a /use_sim_time
+    that does not leak into theirs.)
+    """
     from oisac.cli.tools import ros_environment
 
-    short = _short_scenario(tmp_path)
-    # a master of its own (roslaunch starts it): nothing the other tests left on theirs
     env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
-    launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "follower:=oisac"]
-    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=120)
-    text = out.stdout + out.stderr
+    launch = ["roslaunch", "oisac", launch_file, f"scenario:={_short_scenario(tmp_path)}", *args]
+    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=timeout)
+    return out.stdout + out.stderr
+
+
+def test_the_simulated_loop_reports_its_status_and_stops_at_the_scenarios_end(tmp_path):
+    text = _roslaunch_short(tmp_path, "sim_loop.launch", "follower:=oisac")
     assert "sim_pair: t " in text and "error x" in text, text[-3000:]  # a status line every 5 s
     assert "the scenario ended at 6 s" in text  # and the whole launch stopped with it
     assert "every node is connected; the scenario starts" in text  # it waited for the follower
 
 
 def test_the_simulated_pair_alone_starts_after_its_wait_naming_what_nothing_listens_to(tmp_path):
-    from oisac.cli.tools import ros_environment
-
-    short = _short_scenario(tmp_path)
-    env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
-    launch = ["roslaunch", "oisac", "sim_pair.launch", f"scenario:={short}", "wait_for_nodes:=1.5"]
-    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=120)
-    text = out.stdout + out.stderr
+    text = _roslaunch_short(tmp_path, "sim_pair.launch", "wait_for_nodes:=1.5")
     warning = [line for line in text.splitlines() if "starting with nothing connected on" in line]
     assert len(warning) == 1, text[-3000:]
     named = warning[0].split("connected on ")[1].split(", ")
@@ -369,14 +370,7 @@ def test_the_simulated_pair_alone_starts_after_its_wait_naming_what_nothing_list
 
 
 def test_the_simulated_loop_runs_on_simulated_time_faster_than_real_time(tmp_path):
-    from oisac.cli.tools import ros_environment
-
-    short = _short_scenario(tmp_path)
-    # a master of its own: /use_sim_time must not leak into the other tests' master
-    env = dict(ros_environment(), ROS_MASTER_URI=f"http://localhost:{_free_port()}")
-    launch = ["roslaunch", "oisac", "sim_loop.launch", f"scenario:={short}", "sim_time:=true", "speed:=2"]
-    out = subprocess.run(launch, env=env, capture_output=True, text=True, timeout=180)
-    text = out.stdout + out.stderr
+    text = _roslaunch_short(tmp_path, "sim_loop.launch", "sim_time:=true", "speed:=2", timeout=180)
     assert "the scenario ended at 6 s" in text, text[-3000:]
     status = [line for line in text.splitlines() if "sim_pair: t " in line]
     times = [float(line.split("sim_pair: t")[1].split("/")[0]) for line in status]
