@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -204,3 +206,13 @@ def test_the_wild_harness_runs_with_either_exposure_and_refuses_an_unknown_one(c
     with pytest.raises(SystemExit):
         wild_point.main(["--exposure", "sun"])
     assert "invalid choice: 'sun'" in capsys.readouterr().err
+
+
+def test_points_far_outside_the_image_leave_the_exposure_alone_without_a_warning():
+    ctl = ExposureControl()
+    ctl.update(_image(90, 200), POINTS, 40.0, True)
+    held = ctl.request()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # (casting them to int32 unclipped warns of invalid values)
+        ctl.update(_image(90, 200), POINTS * 1e9, 40.0, True)
+    assert ctl.request() == held

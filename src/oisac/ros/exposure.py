@@ -25,6 +25,7 @@ import numpy as np
 import rospy
 from std_msgs.msg import Float32, Float32MultiArray
 
+from oisac.errors import OisacError
 from oisac.link.results import RxResult
 from oisac.sensing.exposure import ExposureControl
 
@@ -76,7 +77,11 @@ class ExposureLink:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if gray.dtype != np.uint8:
             return  # (the receiver refuses such images before this is reached)
-        self.control.update(np.ascontiguousarray(gray), result.points, used, result.packet is not None)
-        req = self.control.request()
+        try:
+            self.control.update(np.ascontiguousarray(gray), result.points, used, result.packet is not None)
+            req = self.control.request()
+        except OisacError as err:  # (a report so large that doubling it overflows, say)
+            rospy.logwarn_throttle(10, f"exposure control: {err}")
+            return
         time_ms = 0.0 if req.time_ms is None else float(req.time_ms)
         self.pub.publish(Float32MultiArray(data=[1.0 if req.manual else 0.0, float(req.value), time_ms]))

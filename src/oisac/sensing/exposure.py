@@ -205,7 +205,8 @@ class ExposureControl:
     def _factor(self, gray: np.ndarray, points: np.ndarray) -> float | None:
         """The exposure factor that puts the screen's bright end on the target, or None."""
         p = self.params
-        polygon = np.round(points[[0, 1, 3, 2]]).astype(np.int32)  # A, B, D, C: round the panel
+        # A, B, D, C: round the panel (clipped first, so that far-off points cannot wrap int32)
+        polygon = np.round(np.clip(points[[0, 1, 3, 2]], -1e6, 1e6)).astype(np.int32)
         x0, y0 = np.maximum(polygon.min(axis=0), 0)
         x1, y1 = np.minimum(polygon.max(axis=0) + 1, [gray.shape[1], gray.shape[0]])
         if x1 <= x0 or y1 <= y0:
