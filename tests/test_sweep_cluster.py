@@ -203,3 +203,28 @@ def test_ctrl_c_of_a_local_cluster_run_stops_quietly_and_keeps_the_finished_poin
     log = (tmp_path / "client.log").read_text()
     assert "interrupted;" in log and "Traceback" not in log, log[-2000:]
     assert len(ResultStore(store, resume=True)) >= 1
+
+
+def test_an_interrupted_run_leaves_dasks_loggers_silent_through_the_teardown():
+    """Ctrl-C mid-gather: what Dask logs while the client goes down must not reach the user."""
+    import logging
+    import math
+
+    from oisac.experiments.sweep import Task
+
+    names = ("distributed", "tornado", "asyncio")
+    before = {n: logging.getLogger(n).level for n in names}
+
+    def ctrl_c(_index: int, _value: object) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        with Sweep(2) as engine:
+            assert engine.kind == "local"
+            with pytest.raises(KeyboardInterrupt):
+                engine.run([Task(f"sqrt {k}", math.sqrt, (float(k),)) for k in range(4)], on_result=ctrl_c)
+        # (an engine that was not interrupted gives the levels back when it closes)
+        assert {n: logging.getLogger(n).level for n in names} == dict.fromkeys(names, logging.CRITICAL)
+    finally:
+        for n, level in before.items():
+            logging.getLogger(n).setLevel(level)

@@ -36,6 +36,7 @@ from oisac.experiments.sweep_workers import (
     code_digest,
     has_bokeh,
     quiet_dask,
+    silence_dask,
     trimmed_malloc,
     workers_ignore_ctrl_c,
 )
@@ -159,6 +160,7 @@ class Sweep:
         self._client: Any = None
         self._cluster: Any = None
         self._quiet: Any = None
+        self._interrupted = False  # a run was interrupted: Dask's loggers stay silenced
         self.computed = 0  # tasks this engine ran (not loaded from a store)
         self.note = ""  # what describe() adds about the cluster
 
@@ -299,9 +301,11 @@ class Sweep:
         except (OSError, RuntimeError, TimeoutError):
             pass  # already going down (an interrupt)
         finally:
-            if self._quiet is not None:
+            if self._quiet is not None and not self._interrupted:
                 self._quiet.__exit__(None, None, None)
-                self._quiet = None
+            self._quiet = None
+            if self._interrupted:
+                silence_dask()  # again: a local cluster's close gives Dask back its own levels
 
     def run(
         self,
@@ -379,6 +383,10 @@ class Sweep:
                 fut.release()
         except KilledWorker as err:
             raise OisacError(f"a task killed every worker that ran it (out of memory?): {err}") from None
+        except KeyboardInterrupt:
+            self._interrupted = True
+            silence_dask()  # and close() keeps it so: Dask logs its teardown as it goes down
+            raise
         finally:
             if futures:  # interrupted, or a task failed: nothing more runs for this sweep
                 with suppress(OSError, RuntimeError, TimeoutError):

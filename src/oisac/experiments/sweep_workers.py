@@ -83,6 +83,17 @@ def quiet_dask() -> Iterator[None]:
             lg.setLevel(level)
 
 
+def silence_dask() -> None:
+    """Dask's loggers at CRITICAL from now on, for a process that an interrupt is ending.
+
+    Ctrl-C during a gather closes the client under its own reads, and Dask logs each broken
+    stream as an ERROR with its traceback while it goes down; the user asked to stop, and is
+    told what was kept in one line instead.
+    """
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 @contextmanager
 def workers_ignore_ctrl_c() -> Iterator[None]:
     """SIGINT ignored while the local workers are spawned, so that they inherit that.
