@@ -15,9 +15,9 @@ packet is right.
 
 ``exposure``: ``camera`` leaves the exposure to the wild camera's own auto-exposure, metered on
 the whole scene; ``screen`` has the follower meter it on the screen the receiver found
-(:class:`~oisac.sensing.exposure.ExposureControl`: a manual exposure while a screen is found,
-the camera's auto-exposure with a bracket of compensations while none is), one controller for
-the whole video, as a follower runs it.
+(:class:`~oisac.sensing.exposure.ExposureControl`: a manual exposure of at most 8 ms while a
+screen decodes, the camera's auto-exposure with a bracket of compensations while none is), one
+controller for the whole video, as a follower runs it.
 
 Run ``python -m oisac.experiments.wild_point --frames N --seed S [--exposure screen]``.
 """
