@@ -72,13 +72,7 @@ def ros_env():
 
     start.procs = procs  # (for _stop_each_tests_nodes)
     yield env, start
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
+    _stop_nodes(procs)
     rospy.signal_shutdown("tests done")
     master.terminate()
     master.wait(timeout=10)
@@ -98,10 +92,14 @@ def _stop_each_tests_nodes(request):
     _, start = request.getfixturevalue("ros_env")
     first = len(start.procs)
     yield
-    own = start.procs[first:]
-    for p in own:
+    _stop_nodes(start.procs[first:])
+
+
+def _stop_nodes(procs: list[subprocess.Popen[bytes]]) -> None:
+    """Terminate the nodes, then kill those still running 10 s later."""
+    for p in procs:
         p.terminate()
-    for p in own:
+    for p in procs:
         try:
             p.wait(timeout=10)
         except subprocess.TimeoutExpired:
