@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from oisac.errors import InputError
-from oisac.experiments.wild_point import exposed
+from oisac.experiments.wild_point import exposed, reported_exposure
 from oisac.link.images import GrayFrame
 from oisac.link.packet import Packet
 from oisac.link.receiver import Receiver
@@ -137,7 +137,7 @@ def test_bad_updates_are_refused_in_one_line():
         ((img.astype(np.float32), POINTS, 1.0, True), "uint8 grey image"),
         ((img[:0], POINTS, 1.0, True), "non-empty"),
         ((img, POINTS, 1.0, "yes"), "decoded must be True or False"),
-        ((img, POINTS, 0.0, True), "positive number"),
+        ((img, POINTS, 0.0, True), "exposure must be a positive finite number"),
         ((img, POINTS, float("inf"), True), "finite"),
         ((img, POINTS[:3], 1.0, True), "(4, 2)"),
         ((img, np.full((4, 2), np.nan), 1.0, False), "finite (4, 2)"),
@@ -177,7 +177,7 @@ def _dim_room_clip(control: ExposureControl | None) -> tuple[list[bool], float]:
         c = exposed(cond, control.request()) if control is not None else cond
         shot = camera.capture(tx.render(Packet(0.1, 0.0, i)), WildPose(1.25, 0.03, 0.0, height=0.08), c)
         result = rx.receive(shot.image)
-        used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
+        used = reported_exposure(shot)
         if control is not None:
             control.update(GrayFrame(shot.image).full(), result.points, used, result.packet is not None)
         got.append(result.packet is not None and result.packet.seq == i)

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from oisac.errors import InputError
-from oisac.experiments.wild_point import exposed
+from oisac.experiments.wild_point import exposed, reported_exposure
 from oisac.link.images import GrayFrame
 from oisac.link.packet import Packet
 from oisac.link.receiver import Receiver
@@ -150,7 +150,7 @@ def run_clip(
             image[y0:y1, x0:x1] = fake.image[y0:y1, x0:x1]
         result = receiver.receive(image)
         gray = GrayFrame(image).full()
-        used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
+        used = reported_exposure(shot)
         got = result.packet
         decoded = got is not None and got.seq == packet.seq and not blank(i)
         if control is not None:

@@ -39,7 +39,7 @@ from oisac.link.packet import SEQ_MODULUS, Mode, Packet, VelocityLimits
 from oisac.link.receiver import Receiver
 from oisac.link.transmitter import FrameRenderer
 from oisac.sensing.exposure import ExposureControl, ExposureRequest
-from oisac.sim.wild import WildCamera, WildConditions, WildPose, random_pose
+from oisac.sim.wild import WildCamera, WildConditions, WildFrame, WildPose, random_pose
 from oisac.sim.wild.pose import in_view
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
     "exposed",
     "is_wrong",
     "main",
+    "reported_exposure",
     "run_wild_point",
 ]
 
@@ -145,8 +146,8 @@ def run_frames(
         pose = _jitter(rng, pose, distance_m, camera)
         shot = camera.capture((old_screen, screen) if torn else (screen,), pose, cond)
         result = receiver.receive(shot.image)
-        if control is not None:  # the camera reports the exposure it used: time x gain
-            used = float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
+        if control is not None:
+            used = reported_exposure(shot)
             control.update(GrayFrame(shot.image).full(), result.points, used, result.packet is not None)
         is_torn = shot.tear_row is not None
         if result.points is not None:
@@ -166,6 +167,11 @@ def run_frames(
         )
         old_packet, old_screen = packet, screen
     return _point(link_mode, distance_m, angle_deg, frames, records, errors), records
+
+
+def reported_exposure(shot: WildFrame) -> float:
+    """The exposure the wild camera reports it used for ``shot``: time (ms) x gain."""
+    return float(shot.meta["exposure_ms"]) * float(shot.meta["gain"])
 
 
 def exposed(cond: WildConditions, request: ExposureRequest) -> WildConditions:

@@ -34,6 +34,7 @@ from dataclasses import dataclass, fields
 import cv2
 import numpy as np
 
+from oisac.core.kinematics import check_positive
 from oisac.errors import InputError
 
 __all__ = ["ExposureControl", "ExposureParams", "ExposureRequest"]
@@ -126,9 +127,7 @@ class ExposureRequest:
     def __post_init__(self) -> None:
         if not isinstance(self.manual, bool):
             raise InputError(f"ExposureRequest.manual must be True or False, got {self.manual!r}")
-        v = self.value
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-            raise InputError(f"ExposureRequest.value must be a positive finite number, got {v!r}")
+        v = check_positive("ExposureRequest.value", self.value)
         t = self.time_ms
         if t is None:
             return
@@ -184,10 +183,7 @@ class ExposureControl:
             raise InputError("the exposure control needs a non-empty (H, W) uint8 grey image")
         if not isinstance(decoded, (bool, np.bool_)):
             raise InputError(f"decoded must be True or False, got {decoded!r}")
-        if isinstance(exposure, bool) or not isinstance(exposure, (int, float)) or not exposure > 0:
-            raise InputError(f"the camera's exposure must be a positive number, got {exposure!r}")
-        if not math.isfinite(exposure):
-            raise InputError(f"the camera's exposure must be finite, got {exposure!r}")
+        used = check_positive("the camera's exposure", exposure)
         pts = None if points is None else np.asarray(points, dtype=np.float64)
         if pts is not None and (pts.shape != (4, 2) or not np.isfinite(pts).all()):
             raise InputError(f"the screen's points must be a finite (4, 2) array, got shape {pts.shape}")
@@ -196,7 +192,7 @@ class ExposureControl:
         if pts is not None and (decoded or self._missed >= hold):
             factor = self._factor(gray, pts)
             if factor is not None:
-                self._locked = float(exposure) * factor
+                self._locked = used * factor
         elif self._locked is not None and self._missed >= hold:
             self._locked, self._turn = None, 0
         elif self._locked is None:
