@@ -545,6 +545,7 @@ def test_run_log_exports_to_a_bag_and_reads_back(tmp_path):
 
 def test_the_follower_node_meters_the_cameras_exposure_on_the_screen_it_decodes(ros_env):
     """~exposure_control: the driver's exposure in, the control's request for the next image out."""
+    import cv2
     from sensor_msgs.msg import CameraInfo, Image
     from std_msgs.msg import Float32, Float32MultiArray
 
@@ -594,13 +595,16 @@ def test_the_follower_node_meters_the_cameras_exposure_on_the_screen_it_decodes(
     info.publish(intrinsics_to_camera_info(intr))
     exposure.publish(Float32(data=40.0))
     time.sleep(1.0)
-    deadline = time.monotonic() + 20
-    while len(requests) < 3 and time.monotonic() < deadline:
-        images.publish(array_to_image(shot.image))
-        time.sleep(0.2)
-    assert requests, "no exposure request"
-    for manual, value, time_ms in requests:  # each the driver's 40 scaled for the screen in that image
-        assert manual == 1.0 and value == pytest.approx(expected.value, rel=0.02)
-        assert time_ms == pytest.approx(min(value, 8.0))  # at most 8 ms, the gain for the rest
+    bgra = cv2.cvtColor(shot.image, cv2.COLOR_BGR2BGRA)
+    for frame, encoding in ((shot.image, "bgr8"), (bgra, "bgra8")):  # a camera of either kind
+        requests.clear()
+        deadline = time.monotonic() + 20
+        while len(requests) < 3 and time.monotonic() < deadline:
+            images.publish(array_to_image(frame, encoding=encoding))
+            time.sleep(0.2)
+        assert requests, f"no exposure request for {encoding} images"
+        for manual, value, time_ms in requests:  # each the driver's 40 scaled for the screen in that image
+            assert manual == 1.0 and value == pytest.approx(expected.value, rel=0.02)
+            assert time_ms == pytest.approx(min(value, 8.0))  # at most 8 ms, the gain for the rest
     assert bad.wait(timeout=30) != 0
     assert bad.stderr is not None and b"~exposure_control must be true or false" in bad.stderr.read()

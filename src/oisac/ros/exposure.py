@@ -20,12 +20,12 @@ from __future__ import annotations
 import math
 import threading
 
-import cv2
 import numpy as np
 import rospy
 from std_msgs.msg import Float32, Float32MultiArray
 
 from oisac.errors import OisacError
+from oisac.link.images import GrayFrame
 from oisac.link.results import RxResult
 from oisac.sensing.exposure import ExposureControl
 
@@ -74,11 +74,9 @@ class ExposureLink:
         if used is None:
             rospy.logwarn_throttle(10, f"exposure control: no exposure reported on {self._topic} yet")
             return
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        if gray.dtype != np.uint8:
-            return  # (the receiver refuses such images before this is reached)
+        gray = GrayFrame(image).full()  # as the receiver saw it (mono8, bgr8 or bgra8 alike)
         try:
-            self.control.update(np.ascontiguousarray(gray), result.points, used, result.packet is not None)
+            self.control.update(gray, result.points, used, result.packet is not None)
             req = self.control.request()
         except OisacError as err:  # (a report so large that doubling it overflows, say)
             rospy.logwarn_throttle(10, f"exposure control: {err}")
