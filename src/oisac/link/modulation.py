@@ -17,7 +17,7 @@ import numpy as np
 
 from oisac.errors import InputError
 
-__all__ = ["CellModem", "FftModem", "unmix"]
+__all__ = ["CellModem", "FftModem", "level", "unmix"]
 
 
 def _pn9(n: int) -> np.ndarray:
@@ -146,6 +146,48 @@ def unmix(samples: np.ndarray, older: np.ndarray, band: np.ndarray) -> np.ndarra
             else:
                 out[idx] = (v - thr) / spread
     return out
+
+
+def level(samples: np.ndarray, rows: int, cols: int, window: int, floor: float) -> np.ndarray:
+    """Cell samples re-read against the black and white levels of their own neighbourhood.
+
+    A glossy panel mirrors the room's lamps: a bright, smooth spot adds light to every cell under
+    it, so that a black cell there can read brighter than a white one elsewhere and one
+    threshold for the whole matrix fails (as uneven light fails a global threshold on a QR
+    code). Within a ``window x window`` block of cells the added light is nearly one value, and
+    the whitened cells are about half white: a two-class split of the block gives the local
+    black and white levels, and each cell is placed between them.
+
+    Args:
+        samples: (rows * cols,) mean intensity of each cell, row-major.
+        rows: Rows of cells (every copy of the matrix, stacked).
+        cols: Cells per row.
+        window: Side of the block of cells around each cell, cells (odd, at least 3); blocks
+            are mirrored at the matrix's edges.
+        floor: Least local white-black spread, as a fraction of the whole matrix's (a block
+            that happens to be nearly one colour would otherwise stretch its noise).
+
+    Returns:
+        (rows * cols,) each cell's place between its block's black (0) and white (1) levels.
+    """
+    s = np.asarray(samples, dtype=np.float64).reshape(rows, cols)
+    r = window // 2
+    blocks = np.lib.stride_tricks.sliding_window_view(np.pad(s, r, mode="reflect"), (window, window))
+    v = blocks.reshape(rows * cols, window * window)
+    thr = 0.5 * (v.min(axis=1) + v.max(axis=1))
+    lo = hi = thr
+    for _ in range(4):  # the two-class threshold of each block, as _two_means
+        dark = v <= thr[:, None]
+        n_dark = dark.sum(axis=1)
+        total = v.sum(axis=1)
+        sum_dark = np.where(dark, v, 0.0).sum(axis=1)
+        n_light = v.shape[1] - n_dark
+        lo = np.where(n_dark > 0, sum_dark / np.maximum(n_dark, 1), thr)
+        hi = np.where(n_light > 0, (total - sum_dark) / np.maximum(n_light, 1), thr)
+        thr = 0.5 * (lo + hi)
+    whole = _two_means(s.ravel())[1]
+    spread = np.maximum(hi - lo, max(floor * whole, 1e-9))
+    return np.asarray((s.ravel() - lo) / spread, dtype=np.float64)
 
 
 def _two_means(s: np.ndarray) -> tuple[float, float, float]:

@@ -191,6 +191,21 @@ class DetectorParams:
     """Without a key: after this many images in a row whose tracked screen did not decode, the
     whole image is searched on (up to ``max_screens``) until a screen decodes."""
 
+    # --- data cells ---
+    level_window: int = 5
+    """When no plain read of the data cells decodes, they are read once more against each
+    cell's own neighbourhood (:func:`~oisac.link.modulation.level`): a block of this many
+    cells a side (odd), whose black and white levels follow a lamp's reflection on a glossy
+    panel. Within the image's copy decodings (``max_decodes``, ``max_keyed_decodes``)."""
+    level_floor: float = 0.25
+    """Least white-black spread of a block, as a fraction of the whole matrix's."""
+    blend_max_age: int = 2
+    """Images after the last decoded packet during which a frame that does not decode is
+    re-read as a blend of that packet and the next (:func:`~oisac.link.modulation.unmix`).
+    At 20 screen updates a second a packet shows for 1.5 frames of a 30 fps camera, so the
+    blend of it and the next comes in the next image or the one after; later, the screen has
+    moved on and the re-read would spend a decoding on a packet no longer shown."""
+
     # --- per-image budgets ---
     max_screens: int = 4
     """Screens per image whose packet is decoded (with a key: put to the MAC check)."""
@@ -283,6 +298,14 @@ class DetectorParams:
             raise InputError(f"DetectorParams.clutter_window must be in (0, 1], got {self.clutter_window!r}")
         if self.max_candidates < 4:
             raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
+        w = self.level_window
+        if isinstance(w, bool) or not isinstance(w, int) or w < 3 or w % 2 == 0:
+            raise InputError(f"DetectorParams.level_window must be an odd integer >= 3, got {w!r}")
+        if not 0.0 < self.level_floor <= 1.0:
+            raise InputError(f"DetectorParams.level_floor must be in (0, 1], got {self.level_floor!r}")
+        age = self.blend_max_age
+        if isinstance(age, bool) or not isinstance(age, int) or age < 0:
+            raise InputError(f"DetectorParams.blend_max_age must be a non-negative integer, got {age!r}")
 
 
 #: The receiver's defaults.

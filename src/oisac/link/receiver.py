@@ -126,7 +126,7 @@ class Receiver:
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
         _ = self.layout.stripe_samples, self.layout.marker_centres_px  # (kept: not in the first image)
-        self._copies = CopyDecoder(self.layout, self.limits, self.verifier)
+        self._copies = CopyDecoder(self.layout, self.limits, self.verifier, self.params)
         self._matrix = MatrixDecoder(self.layout, self.mode, self._copies, self.limits, self._warp())
         # for ranking screens, each cell's centre and four corners of its inner half
         rank_samples = self._matrix.sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
@@ -198,6 +198,7 @@ class Receiver:
         )
         self._frame += 1
         self._failed.forget(self._frame)
+        self._copies.next_image()
         if self.verifier is not None:
             self.verifier.begin_image()
         try:
