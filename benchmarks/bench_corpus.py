@@ -13,16 +13,13 @@ Run:  python benchmarks/bench_corpus.py [--normal 150] [--rounds 5] [--frames a.
 from __future__ import annotations
 
 import argparse
-import copy
-import gc
 import sys
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from bench_crafted import normal_frames
+from bench_crafted import normal_frames, timed
 from bench_link import machine
 from oisac.link.receiver import Receiver
 
@@ -48,20 +45,12 @@ def main() -> int:
     normal = normal_frames(args.normal, 3, False)
     rx = Receiver()
     rx.receive(normal[0])  # a receiver with its work images made, as the campaign's
+    rx.reset()  # and each frame a cold search
     sweep = np.zeros(64 << 20, np.uint8)
 
     def decode(img: np.ndarray) -> float:
-        trial = copy.deepcopy(rx)
-        trial.reset()
         sweep[::64] += 1
-        gc.collect()
-        gc.disable()
-        try:
-            t0 = time.thread_time()
-            trial.receive(img)
-            return time.thread_time() - t0
-        finally:
-            gc.enable()
+        return timed(rx, img, 1)[0]
 
     every = args.normal // len(kept) if kept else args.normal + 1
     t_normal = np.full((args.rounds, args.normal), np.inf)

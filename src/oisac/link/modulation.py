@@ -176,10 +176,10 @@ def level(samples: np.ndarray, rows: int, cols: int, window: int, floor: float) 
     v = blocks.reshape(rows * cols, window * window)
     thr = 0.5 * (v.min(axis=1) + v.max(axis=1))
     lo = hi = thr
-    for _ in range(4):  # the two-class threshold of each block, as _two_means
+    total = v.sum(axis=1)
+    for _ in range(4):  # each block's two-class split (as _two_means, with three updates)
         dark = v <= thr[:, None]
         n_dark = dark.sum(axis=1)
-        total = v.sum(axis=1)
         sum_dark = np.where(dark, v, 0.0).sum(axis=1)
         n_light = v.shape[1] - n_dark
         lo = np.where(n_dark > 0, sum_dark / np.maximum(n_dark, 1), thr)
