@@ -25,6 +25,7 @@ from oisac.cli.checks import (
 from oisac.cli.link import decode, demo, frame, layout, link_bench
 from oisac.cli.run import COLUMN_NAME, STOPS, run, run_column, tune_ekf
 from oisac.cli.tools import keygen, ros_sim
+from oisac.control.column import TIME_GAP
 from oisac.errors import OisacError
 from oisac.files import one_line
 from oisac.link.auth import DEFAULT_SALT
@@ -370,6 +371,14 @@ def _parser() -> argparse.ArgumentParser:
         help="for column<N>: screens relay the leader's speed too (leader, default) or not (predecessor)",
     )
     r.add_argument(
+        "--time-gap",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"for column<N>: every follower rides S seconds of its own speed further back than its "
+        f"set-point (default {TIME_GAP:g}; 0: the paper's constant distance)",
+    )
+    r.add_argument(
         "--stop",
         choices=list(STOPS),
         default="planned",
@@ -423,7 +432,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "run":
             if COLUMN_NAME.fullmatch(args.scenario):
                 return run_column(
-                    args.scenario, args.out, args.seed, args.column_design, layout=lay, stop=args.stop
+                    args.scenario,
+                    args.out,
+                    args.seed,
+                    args.column_design,
+                    layout=lay,
+                    stop=args.stop,
+                    time_gap=args.time_gap,
                 )
             return run(
                 args.scenario,

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from oisac.cli.checks import MAX_SEED, LazyBar, check_int, output_dir, output_file
+from oisac.control.column import TIME_GAP
 from oisac.control.preview import PLAN_HORIZON
 from oisac.errors import InputError, OisacError
 from oisac.link.layout import ScreenLayout
@@ -32,8 +33,12 @@ def run_column(
     out: TextIO | None = None,
     layout: ScreenLayout | None = None,
     stop: str = "planned",
+    time_gap: float | None = None,
 ) -> int:
     """``oisac run column<N>``: a column of N robots (3 to 6) braking from 0.3 m/s.
+
+    ``time_gap``: every follower's, s (:attr:`~oisac.control.column.ColumnParams.time_gap`;
+    None: :data:`~oisac.control.column.TIME_GAP`; 0: the paper's constant distance).
 
     ``stop``: ``planned`` (the leader's screen shows the stop :data:`PLAN_HORIZON` s ahead) or
     ``unannounced`` (the file is then ``<name>_unannounced_<design>.json``).
@@ -61,7 +66,12 @@ def run_column(
         name = f"{name}_unannounced"
     try:
         summary = column_braking(
-            robots, design, 1001 if seed is None else seed, layout=layout, plan_horizon=horizon
+            robots,
+            design,
+            1001 if seed is None else seed,
+            layout=layout,
+            plan_horizon=horizon,
+            time_gap=TIME_GAP if time_gap is None else time_gap,
         )
         summary["stop"] = stop
         info = dict(json_ready(summary))

@@ -20,14 +20,28 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from oisac.control.schedule import ShowSchedule
 from oisac.errors import InputError
 from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
 
-__all__ = ["RELAY_EVERY", "RELAY_REPEATS", "ColumnLink", "ColumnParams", "RelaySchedule"]
+__all__ = [
+    "RELAY_EVERY",
+    "RELAY_REPEATS",
+    "TIME_GAP",
+    "ColumnLink",
+    "ColumnParams",
+    "RelaySchedule",
+]
 
 RELAY_EVERY = 4  # the predecessor-plus-leader design's cadence: 5 relays a second at 20 Hz
 RELAY_REPEATS = 2  # screen updates in a row that carry one relay
+# s, the columns' time gap: the least at which a hop's linearisation amplifies no error slower
+# than 5 rad/s (a braking takes 0.6 s) with up to 0.35 s of link delay, the nominal 0.215 s and
+# 60% more (oisac.experiments.column.hop_gain)
+TIME_GAP = 0.4
+TIME_GAP_MAX = 2.0  # s, the largest accepted (2 s is a road convoy's; a robot column needs far less)
 
 
 @dataclass(frozen=True)
@@ -39,10 +53,17 @@ class ColumnParams:
             packet (0: the *predecessor-only* design, no relays, and relays received are not
             used). 4 at 20 Hz relays at 5 Hz and keeps 15 own-velocity packets a second.
         max_age: Seconds beyond which a relayed value is too old to use or relay further.
+        time_gap: Constant time-headway spacing, s: the follower holds the robot ahead at its
+            set-point's distance plus ``time_gap`` times its own forward speed (0: the paper's
+            constant distance). At 0.3 m/s a gap of 0.4 s rides 0.12 m further back and closes
+            the difference as the column stops. A hop of the column is then string stable in
+            its linearisation (:func:`oisac.experiments.column.hop_gain`); with a constant
+            distance no hop with a delay is (Swaroop and Hedrick, 1996; Ploeg et al., 2011).
     """
 
     relay_every: int = 0
     max_age: float = 1.5
+    time_gap: float = 0.0
 
     def __post_init__(self) -> None:
         if (
@@ -58,6 +79,19 @@ class ColumnParams:
         age = self.max_age
         if not (isinstance(age, int | float) and math.isfinite(age) and 0 < age <= RELAY_AGE_MAX):
             raise InputError(f"ColumnParams.max_age must lie in (0, {RELAY_AGE_MAX:.2f}] s, got {age!r}")
+        gap = self.time_gap
+        if not (isinstance(gap, int | float) and not isinstance(gap, bool) and 0 <= gap <= TIME_GAP_MAX):
+            raise InputError(f"ColumnParams.time_gap must lie in [0, {TIME_GAP_MAX:g}] s, got {gap!r}")
+
+    def spaced(self, s_bar: np.ndarray, v_own: float) -> np.ndarray:
+        """The set-point ``s_bar`` ``[x, y, gamma]`` with the time gap at forward speed ``v_own`` (m/s).
+
+        ``x`` grows by ``time_gap * max(v_own, 0)``; reversing adds nothing. Without a time gap
+        ``s_bar`` itself is returned.
+        """
+        if self.time_gap == 0 or not v_own > 0:
+            return s_bar
+        return np.asarray(s_bar + np.array([self.time_gap * v_own, 0.0, 0.0]), dtype=np.float64)
 
     @property
     def relays(self) -> bool:

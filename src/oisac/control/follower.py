@@ -44,7 +44,7 @@ from oisac.control.preview import PlanLink
 from oisac.control.safety import SafetyFilter, SafetyParams
 from oisac.control.smoother import VelocitySmoother
 from oisac.control.sources import Selected, SourceMonitor
-from oisac.core.kinematics import wrap_angle
+from oisac.core.kinematics import check_vector, wrap_angle
 from oisac.estimation.camera_yaw import CameraYawEstimator
 from oisac.estimation.leader import LeaderEkf
 from oisac.estimation.track import OwnPath, compose
@@ -130,6 +130,7 @@ class Follower:
         self.u_rx: np.ndarray | None = None  # leader velocity received this step (after prediction)
         self.u_hat = np.zeros(2)  # leader velocity the law used
         self.target = np.zeros(2)  # control law output before the smoother and the safety filter
+        self.set_point: np.ndarray | None = None  # the set-point of the last step, time gap included
         self.command = np.zeros(2)
         self.fresh = False  # this step had a new pose measurement
         self.trusted = True  # the cross-checks let the follower act on its source this step
@@ -196,6 +197,7 @@ class Follower:
         u = np.asarray(command, dtype=np.float64).copy()
         self._smoother.reset(u)
         self.command = u.copy()
+        self.target = u.copy()  # what its screen shows as still to go is nothing: it holds u
         self._coast = (t, u.copy())
 
     def diagnostics(self) -> dict[str, float | int | bool | None]:
@@ -251,7 +253,8 @@ class Follower:
         Args:
             t: Time, seconds. A time that is not finite, or that runs backwards, drops every
                 measurement stamped in the old time base and brakes.
-            s_bar: Desired leader pose in F ``[x, y, gamma]``.
+            s_bar: Desired leader pose in F ``[x, y, gamma]``; a column's time gap adds to its
+                distance (:meth:`oisac.control.column.ColumnParams.spaced`).
             own_velocity: The follower's measured velocity (odometry: its mean over the last
                 period) for the EKF's prediction and the track; the last command if None.
 
@@ -293,7 +296,8 @@ class Follower:
             v_plan = self._plan.speed_cap(t + cfg.actuation_delay) if cfg.plans else None
             if v_plan is not None and self.u_hat[0] > v_plan:  # so does its planned braking, when due
                 self.u_hat = np.array([v_plan, self.u_hat[1]])
-        self.target = self._target(t, s_bar, seen)
+        self.set_point = cfg.column.spaced(check_vector("s_bar", s_bar, 3), float(own[0]))
+        self.target = self._target(t, self.set_point, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
         if not np.isfinite(command).all():  # never let NaN or inf reach the base
             command = np.zeros(2)

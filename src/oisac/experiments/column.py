@@ -19,20 +19,23 @@ import itertools
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from oisac.control.column import RELAY_EVERY, ColumnParams
+from oisac.control.column import RELAY_EVERY, TIME_GAP, ColumnParams
+from oisac.control.law import Gains
 from oisac.control.preview import PLAN_HORIZON
 from oisac.errors import InputError
 from oisac.experiments.formation import braking_distance, braking_scenario
 from oisac.link.layout import ScreenLayout
+from oisac.sim.robot import RobotModel
 from oisac.sim.runner import RunLog, simulate_column
 from oisac.sim.scenario import Fault, Scenario, builtin_scenarios
+from oisac.sim.world import CONTROL_DT
 
-__all__ = ["COLUMNS", "DESIGNS", "ColumnCase", "column_braking", "column_summary", "run_case"]
+__all__ = ["COLUMNS", "DESIGNS", "ColumnCase", "column_braking", "column_summary", "hop_gain", "run_case"]
 
 SETTLE_S = 2.0  # s, the start-up transient left out of the peak errors
 DESIGNS = {
@@ -83,6 +86,50 @@ COLUMNS: tuple[ColumnCase, ...] = (
 )
 
 
+def hop_gain(
+    time_gap: float,
+    link_delay: float = 0.215,
+    pose_delay: float = 0.13,
+    band: float = math.pi / CONTROL_DT,
+    robot: RobotModel | None = None,
+    k1: float = Gains().k1,
+) -> float:
+    """Largest gain from one follower's spacing error to the next's, up to ``band`` rad/s.
+
+    The linearisation of one hop of a straight column (python-control's view of a column: one
+    transfer function per hop, ``E_{i+1}(s) = H(s) E_i(s)``; above 1 an error grows as it
+    travels). The follower commands ``v_i = v_{i-1}(t - T_l) + k1 e_i``: the speed ahead seen
+    ``T_l = link_delay`` late, and the spacing error ``e_i = gap - d - h v_i`` with a time gap
+    ``h``, the gap seen ``T_p = pose_delay`` late and its own speed from odometry (its mean over
+    a control period ``T``: half a period late). The base follows its command after
+    ``robot.dead_time`` (``T_d``) to first order with ``robot.follower_tau``. Then, with
+    ``P = e^{-T_d s} / (tau s + 1)``,
+    ``H = (s e^{-T_l s} + k1 e^{-T_p s} P) / (s + k1 e^{-T_p s} P + k1 h s P e^{-T s / 2})``.
+    With no delay, lag or gap, ``H = 1``: a constant distance is at best neutrally string
+    stable, and with any delay it amplifies slow errors.
+
+    Args:
+        time_gap: ``h``, s (:attr:`ColumnParams.time_gap`).
+        link_delay: Seconds from the robot ahead's command to its use (publication, the
+            screen's 60 ms, the camera's 80 ms, the control step: about 0.2 s).
+        pose_delay: Seconds from the pose's exposure to its use (80 ms and half a control step).
+        band: Highest angular frequency, rad/s (default the 10 Hz control's Nyquist).
+        robot: The base model (None: the realistic one).
+        k1: The law's gain on ``eps_x``, 1/s.
+
+    Returns:
+        ``max |H(j w)|`` over ``0 < w <= band``.
+    """
+    rob = robot or RobotModel()
+    w = np.logspace(-4.0, math.log10(band), 4000)
+    s = 1j * w
+    plant = np.exp(-rob.dead_time * s) / (rob.follower_tau * s + 1.0)
+    fed = k1 * np.exp(-pose_delay * s) * plant
+    odometry = np.exp(-0.5 * CONTROL_DT * s)
+    h = (s * np.exp(-link_delay * s) + fed) / (s + fed + k1 * time_gap * s * plant * odometry)
+    return float(np.abs(h).max())
+
+
 def _design(name: str) -> ColumnParams:
     if name not in DESIGNS:
         raise InputError(f"column design must be one of {', '.join(DESIGNS)}, got {name!r}")
@@ -90,13 +137,18 @@ def _design(name: str) -> ColumnParams:
 
 
 def run_case(
-    case: ColumnCase, seed: int = 1001, design: str = "predecessor", layout: ScreenLayout | None = None
+    case: ColumnCase,
+    seed: int = 1001,
+    design: str = "predecessor",
+    layout: ScreenLayout | None = None,
+    time_gap: float = 0.0,
 ) -> list[RunLog]:
     """Run one column experiment (the oisac follower on every robot) in ``design`` (see DESIGNS).
 
-    ``layout``: every screen's layout (None: the built-in one).
+    ``layout``: every screen's layout (None: the built-in one). ``time_gap``: every follower's
+    (s, :attr:`ColumnParams.time_gap`; 0: the paper's constant distance).
     """
-    column = _design(design)
+    column = replace(_design(design), time_gap=time_gap)
     faults: dict[int, tuple[Fault, ...]] | None = None
     if case.blind is not None:
         hop, start, duration = case.blind
@@ -113,15 +165,17 @@ def column_braking(
     speed: float = 0.3,
     layout: ScreenLayout | None = None,
     plan_horizon: float = 0.0,
+    time_gap: float = 0.0,
 ) -> dict[str, Any]:
     """A column of ``robots`` (3 to 6, the leader included) braking from ``speed`` m/s: its summary.
 
-    The summary is :func:`column_summary`'s, with the design, robots, seed and speed, and the
-    layout's id (``layout``: every screen's; None: the built-in one). With a ``plan_horizon`` (s)
-    the leader's stop is planned and shown that long ahead (:mod:`oisac.control.preview`).
+    The summary is :func:`column_summary`'s, with the design, robots, seed and speed, the time
+    gap and the layout's id (``layout``: every screen's; None: the built-in one). With a
+    ``plan_horizon`` (s) the leader's stop is planned and shown that long ahead
+    (:mod:`oisac.control.preview`). ``time_gap``: every follower's, s (0: a constant distance).
 
     Raises:
-        InputError: ``robots`` outside 3..6, or an unknown design.
+        InputError: ``robots`` outside 3..6, an unknown design, or a time gap out of range.
     """
     if isinstance(robots, bool) or not isinstance(robots, int) or not 3 <= robots <= 6:
         raise InputError(f"a column has 3 to 6 robots, got {robots!r}")
@@ -131,7 +185,7 @@ def column_braking(
         robots - 1,
         braking=True,
     )
-    out = column_summary(case, run_case(case, seed, design, layout))
+    out = column_summary(case, run_case(case, seed, design, layout, time_gap))
     lay = layout or ScreenLayout()
     out.update(
         design=design,
@@ -140,6 +194,7 @@ def column_braking(
         speed_mps=speed,
         layout_id=lay.layout_id,
         plan_horizon_s=plan_horizon,
+        time_gap_s=time_gap,
     )
     return out
 
@@ -241,9 +296,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--design", choices=sorted(DESIGNS), action="append", help="column design (default: both, in turn)"
     )
+    parser.add_argument(
+        "--time-gap",
+        type=float,
+        default=0.0,
+        help=f"every follower's time gap, s (default 0, a constant distance; the columns' is {TIME_GAP:g})",
+    )
     args = parser.parse_args(argv)
     for case, design in itertools.product(COLUMNS, args.design or list(DESIGNS)):
-        out = column_summary(case, run_case(case, args.seed, design))
+        try:
+            out = column_summary(case, run_case(case, args.seed, design, time_gap=args.time_gap))
+        except InputError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         worst, closest = out["string_ratio_max"], out["min_gap_m"]
         dev, man = out["deviation_ratio_max"], out["manoeuvre_ratio_max"]
         print(

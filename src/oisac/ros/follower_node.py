@@ -152,11 +152,16 @@ class FollowerNode:
             design = str(rospy.get_param("~column_design", "predecessor"))
             if design not in ("predecessor", "leader"):
                 raise rospy.ROSInitException(f"~column_design must be predecessor or leader, got {design!r}")
-            if design == "leader":
-                common["column"] = ColumnParams(relay_every=RELAY_EVERY)
+            # a column's spacing: s of the follower's own speed added to the distance of s_bar
+            time_gap = rospy.get_param("~time_gap", 0.0)
+            if isinstance(time_gap, bool) or not isinstance(time_gap, int | float):
+                raise rospy.ROSInitException(f"~time_gap must be a number of seconds, got {time_gap!r}")
+            relay_every = RELAY_EVERY if design == "leader" else 0
         if kind == "ekf":
             common["ekf"] = tuned_ekf()  # the benchmark as tuned (oisac tune-ekf), as in the simulator
         try:
+            if kind != "paper":
+                common["column"] = ColumnParams(relay_every=relay_every, time_gap=float(time_gap))
             self.config = FollowerConfig.for_kind(kind, **common)
         except OisacError as err:
             raise rospy.ROSInitException(f"~follower: {err}") from None

@@ -50,6 +50,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float32MultiArray
 
+from oisac.control.column import ColumnParams
 from oisac.control.law import VelocityLimits, formation_error
 from oisac.control.preview import next_plan
 from oisac.core.kinematics import relative_pose, world_leader
@@ -111,6 +112,12 @@ class SimPairNode:
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 8:
             raise rospy.ROSInitException(f"~followers must be an integer in [1, 8], got {n!r}")
         self.intrinsics = CameraIntrinsics.default()
+        # the followers' time gap (their ~time_gap), so that the errors logged are from the
+        # set-point they hold
+        try:
+            self._spacing = ColumnParams(time_gap=float(rospy.get_param("~time_gap", 0.0)))
+        except (TypeError, ValueError, OisacError) as err:
+            raise rospy.ROSInitException(f"~time_gap: {err}") from None
         self.layout = layout_param(Mode.parse(sc.follower.mode))
         seed = int(rospy.get_param("~seed", sc.seed))
         # the same Turtlebot2 bases as the closed-loop simulator, drawn from the seed
@@ -314,10 +321,11 @@ class SimPairNode:
         with self._lock:
             t = self._sim_t
             rel = [relative_pose(self._ahead(i), f.body.pose) for i, f in enumerate(self.followers)]
-        s_bar = self.scenario.segment_at(t)[1].s_bar
+            speeds = [float(f.body.velocity[0]) for f in self.followers]
+        s_bar = np.array(self.scenario.segment_at(t)[1].s_bar, dtype=np.float64)
         parts = []
         for i, s in enumerate(rel):
-            eps = formation_error(s, s_bar)
+            eps = formation_error(s, self._spacing.spaced(s_bar, speeds[i]))
             name = "" if len(rel) == 1 else f"robot{i + 1} "
             parts.append(
                 f"{name}error x {eps[0]:+.3f} y {eps[1]:+.3f} m, gap {float(np.hypot(s[0], s[1])):.3f} m"
@@ -353,7 +361,7 @@ class SimPairNode:
             ]
             leader, u_l = self.leader.copy(), self.u_leader.copy()
         stamp = rospy.Time.now()
-        s_bar = self.scenario.segment_at(t)[1].s_bar
+        s_bar = np.array(self.scenario.segment_at(t)[1].s_bar, dtype=np.float64)
         for i, (f, s, screen, screen_id, pose, u_f) in enumerate(views):
             if screen is not None:
                 blur = self.intrinsics.fx * abs(u_f[1]) * self.scenario.camera.exposure
@@ -373,7 +381,7 @@ class SimPairNode:
                 f.pubs["info"].publish(info)
                 f.pubs["image"].publish(img)
             f.pubs["odom"].publish(_odom(pose, u_f, f"{f.prefix}base_link", stamp))
-            eps = formation_error(s, s_bar)
+            eps = formation_error(s, self._spacing.spaced(s_bar, float(u_f[0])))
             if i == 0:
                 self.pub_truth.publish(Pose2D(x=float(s[0]), y=float(s[1]), theta=float(s[2])))
                 self.pub_error.publish(Pose2D(x=float(eps[0]), y=float(eps[1]), theta=float(eps[2])))

@@ -83,6 +83,8 @@ def _row(
     t: float, leader: np.ndarray, follower: np.ndarray, s_bar: np.ndarray, brain: Follower
 ) -> dict[str, float]:
     """The logged row of one control step (poses, errors, measurement, link, commands)."""
+    if brain.set_point is not None:
+        s_bar = brain.set_point  # the set-point the follower held, a column's time gap included
     s_true = relative_pose(leader, follower)
     eps = formation_error(s_true, s_bar)
     meas = brain.s_meas if brain.s_meas is not None else (math.nan, math.nan, math.nan)

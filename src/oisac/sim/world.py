@@ -192,12 +192,12 @@ class World:
                 hop.relays = RelaySchedule(config.column.relay_every)
                 hop.plans = PlanSchedule()
             self.hops.append(hop)
-            pose = pose_behind(pose, np.array(scenario.s0, dtype=np.float64))
+            pose = pose_behind(pose, self._s0())
         first = trials[0]
         self.leader_base = KobukiBase(
             robot.leader_tau, robot.dead_time, base_limits, first.leader_ratio, SUBSTEP
         )
-        self._leader = Body(self.leader_base, world_leader(self.hops[0].pose, scenario.s0))
+        self._leader = Body(self.leader_base, world_leader(self.hops[0].pose, self._s0()))
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
@@ -206,6 +206,13 @@ class World:
         self._changes = scenario.speed_changes()
         if scenario.start == "formation":
             self._start_in_formation()
+
+    def _s0(self) -> np.ndarray:
+        """Every hop's start pose: ``s0``, and at a formation start a column's time gap at its speed."""
+        s0 = np.array(self.scenario.s0, dtype=np.float64)
+        if self.scenario.start != "formation":
+            return s0
+        return self.config.column.spaced(s0, self.scenario.segments[0].v)
 
     def _start_in_formation(self) -> None:
         """Every robot already driving at the start.
@@ -217,7 +224,7 @@ class World:
         sc, cfg = self.scenario, self.config
         first = sc.segments[0]
         self.u_lcmd = np.array([first.v, first.omega])
-        s0 = np.array(sc.s0, dtype=np.float64)
+        s0 = self._s0()
         ahead_u = self.u_lcmd
         start_moving(self.leader_base, self.u_lcmd)
         self.u_leader = self.leader_base.body.copy()

@@ -16,6 +16,8 @@
   <!-- wall seconds the scenario holds at its start for the other nodes to connect; 0: none -->
   <arg name="wait_for_nodes" default="60"/>
   <arg name="column_design" default="leader"/>  <!-- leader | predecessor -->
+  <!-- every follower's time gap, s (oisac.control.column.TIME_GAP); 0: a constant distance -->
+  <arg name="time_gap" default="0.4"/>
   <arg name="relay" value="$(eval 'follower/relay' if arg('column_design') == 'leader' else '')"/>
   <arg name="plan" value="$(eval 'follower/plan' if arg('column_design') == 'leader' else '')"/>
   <param name="/use_sim_time" value="$(arg sim_time)"/>
@@ -27,6 +29,7 @@
     <param name="stop_at_end" value="true"/>
     <param name="layout" value="$(arg layout)"/>
     <param name="wait_for_nodes" value="$(arg wait_for_nodes)"/>
+    <param name="time_gap" value="$(arg time_gap)"/>
   </node>
   <include file="$(find oisac)/launch/leader.launch">
     <arg name="velocity_topic" value="leader/cmd_vel"/>
@@ -40,6 +43,7 @@
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
+      <arg name="time_gap" value="$(arg time_gap)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -55,6 +59,7 @@
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
+      <arg name="time_gap" value="$(arg time_gap)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -70,6 +75,7 @@
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
+      <arg name="time_gap" value="$(arg time_gap)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -85,6 +91,7 @@
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
+      <arg name="time_gap" value="$(arg time_gap)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -100,6 +107,7 @@
       <arg name="s_bar" value="$(arg s_bar)"/>
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
+      <arg name="time_gap" value="$(arg time_gap)"/>
     </include>
   </group>
 </launch>

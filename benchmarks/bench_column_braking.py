@@ -1,0 +1,121 @@
+"""A braking column of 5 robots: both spacings, both designs, both stops, seeds 1-5.
+
+Run:  python benchmarks/bench_column_braking.py [--seeds 1,2,3,4,5] [--workers 2] [--out FILE.md]
+
+Prints (and with ``--out`` writes) the README's braking table and every trial's row: each
+follower's braking distance (its shortfall below the set-point it holds, after the leader's
+braking), its peak formation error, the string ratios and the closest approach, from ground
+truth (``oisac.experiments.column.column_braking``). Not a timing: the trials are seeded and
+give the same numbers on any machine and with any number of workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oisac.control.column import TIME_GAP
+from oisac.control.preview import PLAN_HORIZON
+from oisac.experiments.column import column_braking
+
+STOPS = ("unannounced", "planned")
+GAPS = (0.0, TIME_GAP)
+DESIGNS = ("predecessor", "leader")
+
+
+def _trial(args: tuple[str, float, str, int]) -> dict[str, Any]:
+    stop, gap, design, seed = args
+    out = column_braking(
+        5, design, seed, plan_horizon=PLAN_HORIZON if stop == "planned" else 0.0, time_gap=gap
+    )
+    rows = out["followers"]
+    return {
+        "stop": stop,
+        "gap": gap,
+        "design": design,
+        "seed": seed,
+        "braking": [r["braking_m"] for r in rows],
+        "peak": [r["peak_m"] for r in rows],
+        "closest": min(r["min_gap_m"] for r in rows),
+        "ratios": out["string_ratios"],
+    }
+
+
+def _spacing(gap: float) -> str:
+    return "constant 0.75 m" if gap == 0 else f"time gap {gap:g} s"
+
+
+def _nums(values: Any) -> str:
+    return ", ".join(f"{v:.3f}" for v in values)
+
+
+def tables(trials: list[dict[str, Any]]) -> str:
+    """The summary table and the per-trial table (markdown)."""
+    out = [
+        "| stop | spacing | design | braking, followers 1-4 (mean, m) | worst trial (m) "
+        "| peak error, followers 1-4 (mean, m) | string ratio max, each seed | trials string stable "
+        "| closest (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for stop, gap, design in itertools.product(STOPS, GAPS, DESIGNS):
+        rs = sorted(
+            (r for r in trials if (r["stop"], r["gap"], r["design"]) == (stop, gap, design)),
+            key=lambda r: r["seed"],
+        )
+        if not rs:
+            continue
+        braking, peak = np.array([r["braking"] for r in rs]), np.array([r["peak"] for r in rs])
+        worst = [max(r["ratios"]) for r in rs]
+        out.append(
+            f"| {stop} | {_spacing(gap)} | {design} | {_nums(braking.mean(axis=0))} | {braking.max():.3f} "
+            f"| {_nums(peak.mean(axis=0))} | {', '.join(f'{w:.2f}' for w in worst)} "
+            f"| {sum(w <= 1.0 for w in worst)} of {len(rs)} | {min(r['closest'] for r in rs):.3f} |"
+        )
+    out += [
+        "",
+        "| stop | spacing | design | seed | braking (m) | peak error (m) | ratios | closest (m) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(
+        trials, key=lambda r: (STOPS.index(r["stop"]), r["gap"], DESIGNS.index(r["design"]), r["seed"])
+    ):
+        out.append(
+            f"| {r['stop']} | {_spacing(r['gap'])} | {r['design']} | {r['seed']} | {_nums(r['braking'])} "
+            f"| {_nums(r['peak'])} | {', '.join(f'{x:.2f}' for x in r['ratios'])} | {r['closest']:.3f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1,2,3,4,5", help="comma-separated trial seeds (default 1-5)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    ap.add_argument("--out", type=Path, help="also write the tables to this markdown file")
+    args = ap.parse_args()
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        print(f"error: --seeds must be integers separated by commas, got {args.seeds!r}", file=sys.stderr)
+        return 2
+    jobs = list(itertools.product(STOPS, GAPS, DESIGNS, seeds))
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        trials = list(pool.map(_trial, jobs))
+    text = tables(trials)
+    print(text, end="")
+    if args.out is not None:
+        args.out.write_text(
+            "# A braking column of 5 robots\n\n"
+            f"`python benchmarks/bench_column_braking.py --seeds {args.seeds} --out {args.out}`\n\n" + text,
+            encoding="utf-8",
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
