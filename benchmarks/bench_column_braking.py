@@ -1,12 +1,15 @@
-"""A braking column of 5 robots: both spacings, both designs, both stops, seeds 1-5.
+"""A braking column of 5 robots (both spacings, designs and stops), and the U-shape's search.
 
 Run:  python benchmarks/bench_column_braking.py [--seeds 1,2,3,4,5] [--workers 2] [--out FILE.md]
+      python benchmarks/bench_column_braking.py --u-shape [--seeds ...] [--out FILE.md]
 
 Prints (and with ``--out`` writes) the README's braking table and every trial's row: each
 follower's braking distance (its shortfall below the set-point it holds, after the leader's
 braking), its peak formation error, the string ratios and the closest approach, from ground
-truth (``oisac.experiments.column.column_braking``). Not a timing: the trials are seeded and
-give the same numbers on any machine and with any number of workers.
+truth (``oisac.experiments.column.column_braking``). With ``--u-shape``: the U-shape column of
+3 robots, relaying, both spacings with and without the search for a lost robot ahead, and the
+frames the second follower loses in the arc. Not a timing: the trials are seeded and give the
+same numbers on any machine and with any number of workers.
 """
 
 from __future__ import annotations
@@ -20,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from oisac.control.column import TIME_GAP
+from oisac.control.column import SEARCH_TIME, TIME_GAP
 from oisac.control.preview import PLAN_HORIZON
-from oisac.experiments.column import column_braking
+from oisac.experiments.column import COLUMNS, column_braking, column_summary, run_case
 
 STOPS = ("unannounced", "planned")
 GAPS = (0.0, TIME_GAP)
@@ -47,8 +50,50 @@ def _trial(args: tuple[str, float, str, int]) -> dict[str, Any]:
     }
 
 
+def _u_trial(args: tuple[float, float, int]) -> dict[str, Any]:
+    gap, search, seed = args
+    case = next(c for c in COLUMNS if c.name.startswith("U-shape"))
+    logs = run_case(case, seed, "leader", time_gap=gap, search_time=search)
+    out = column_summary(case, logs)
+    arc_start = case.scenario.segments[0].duration
+    arc_end = arc_start + case.scenario.segments[1].duration
+    arc = [f for f in logs[1].frames if arc_start <= f["t"] < arc_end]
+    return {
+        "gap": gap,
+        "search": search,
+        "seed": seed,
+        "lost": sum(1 for f in arc if not f["found"]),
+        "frames": len(arc),
+        "peak": [r["peak_m"] for r in out["followers"]],
+        "ratio": out["string_ratio_max"],
+    }
+
+
+def u_table(trials: list[dict[str, Any]]) -> str:
+    """The U-shape's table (markdown): per spacing and search, the ranges over the seeds."""
+    out = [
+        "| spacing | search (s) | frames lost by follower 2 in the arc | peak error, follower 1 (m) "
+        "| peak error, follower 2 (m) | string ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for gap, search in itertools.product(GAPS, (0.0, SEARCH_TIME)):
+        rs = [r for r in trials if (r["gap"], r["search"]) == (gap, search)]
+        lost, p1, p2, ratio = (
+            [r["lost"] for r in rs],
+            [r["peak"][0] for r in rs],
+            [r["peak"][1] for r in rs],
+            [r["ratio"] for r in rs],
+        )
+        out.append(
+            f"| {_spacing(gap)} | {search:g} | {min(lost)}-{max(lost)} of {rs[0]['frames']} "
+            f"| {min(p1):.3f}-{max(p1):.3f} | {min(p2):.3f}-{max(p2):.3f} "
+            f"| {min(ratio):.2f}-{max(ratio):.2f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
 def _spacing(gap: float) -> str:
-    return "constant 0.75 m" if gap == 0 else f"time gap {gap:g} s"
+    return "constant distance" if gap == 0 else f"time gap {gap:g} s"
 
 
 def _nums(values: Any) -> str:
@@ -97,23 +142,24 @@ def main() -> int:
     ap.add_argument("--seeds", default="1,2,3,4,5", help="comma-separated trial seeds (default 1-5)")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--out", type=Path, help="also write the tables to this markdown file")
+    ap.add_argument("--u-shape", action="store_true", help="the U-shape's search table instead")
     args = ap.parse_args()
     try:
         seeds = [int(s) for s in args.seeds.split(",")]
     except ValueError:
         print(f"error: --seeds must be integers separated by commas, got {args.seeds!r}", file=sys.stderr)
         return 2
-    jobs = list(itertools.product(STOPS, GAPS, DESIGNS, seeds))
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        trials = list(pool.map(_trial, jobs))
-    text = tables(trials)
+        if args.u_shape:
+            text = u_table(list(pool.map(_u_trial, itertools.product(GAPS, (0.0, SEARCH_TIME), seeds))))
+        else:
+            text = tables(list(pool.map(_trial, itertools.product(STOPS, GAPS, DESIGNS, seeds))))
     print(text, end="")
     if args.out is not None:
-        args.out.write_text(
-            "# A braking column of 5 robots\n\n"
-            f"`python benchmarks/bench_column_braking.py --seeds {args.seeds} --out {args.out}`\n\n" + text,
-            encoding="utf-8",
-        )
+        title = "The U-shape column of 3 robots" if args.u_shape else "A braking column of 5 robots"
+        flag = " --u-shape" if args.u_shape else ""
+        command = f"python benchmarks/bench_column_braking.py{flag} --seeds {args.seeds} --out {args.out}"
+        args.out.write_text(f"# {title}\n\n`{command}`\n\n" + text, encoding="utf-8")
     return 0
 
 

@@ -88,3 +88,47 @@ def test_a_column_started_in_formation_shows_no_follower_slowing_down():
         start = (t > 0.15) & (t < 2.0)  # after the first packet, before any braking
         assert float(v_hat[start].min()) > 0.28, log.trial.seed
         assert float(np.abs(log.column("eps_x")[t >= 0.15][:20]).max()) < 0.03
+
+
+def _lost_at_the_side(search_time: float) -> list[tuple[float, np.ndarray]]:
+    """A follower sees the robot ahead standing 0.8 m ahead and 0.25 m to its left for 1 s, then
+    nothing: its targets ``(t, [v, omega])`` from then on."""
+    from oisac.control.follower import Follower, FollowerConfig
+    from oisac.link.layout import ScreenLayout
+    from oisac.link.packet import Packet
+    from oisac.link.receiver import RxResult
+    from oisac.sensing.camera import CameraIntrinsics
+    from oisac.sensing.geometry import Mount, RelativePose, screen_points_camera
+
+    intr, layout = CameraIntrinsics.default(), ScreenLayout()
+    cfg = FollowerConfig.for_kind("oisac", column=ColumnParams(search_time=search_time), crosscheck=False)
+    follower = Follower(cfg, intr, layout)
+    pose = RelativePose(0.8, 0.25, 0.0)
+    pts = intr.project(screen_points_camera(pose, layout, Mount(), layout.marker_centres_px))
+    out = []
+    for step in range(60):
+        t = 0.1 * step
+        if t < 1.0:
+            for k in range(3):
+                stamp = t - 0.1 + k / 30.0
+                follower.observe(stamp, RxResult("ok", pts, Packet(0.0, 0.0, seq=3 * step + k)), received=t)
+        follower.step(t, (0.75, 0.0, 0.0), own_velocity=(0.0, 0.0))
+        if t >= 1.0:
+            out.append((t, follower.target.copy()))
+    return out
+
+
+def test_a_follower_that_loses_the_robot_ahead_turns_towards_it_for_the_search_time():
+    hold = 0.5  # FollowerConfig.hold_time: the pose is kept that long
+    searched = 0
+    for t, target in _lost_at_the_side(search_time=2.0):
+        searched += target[1] != 0
+        if 1.0 + hold + 0.15 < t <= 0.9 + hold + 2.0:  # lost, searching: in place, to the left
+            # at the law's heading gain k3 = 0.5/s on the bearing where it was last seen
+            assert target[0] == 0.0 and target[1] == pytest.approx(0.5 * math.atan2(0.25, 0.8), abs=0.01)
+        elif t > 0.9 + hold + 2.0 + 0.15:  # the search is over: it stands
+            assert target.tolist() == [0.0, 0.0], (t, target)
+    assert searched >= 19  # 2 s of control steps, and the steps before the pose was lost
+    for t, target in _lost_at_the_side(search_time=0.0):  # no search: it stands at once
+        if t > 1.0 + hold + 0.15:
+            assert target.tolist() == [0.0, 0.0], (t, target)

@@ -29,6 +29,7 @@ from oisac.link.packet import RELAY_AGE_MAX, Packet, Relay
 __all__ = [
     "RELAY_EVERY",
     "RELAY_REPEATS",
+    "SEARCH_TIME",
     "TIME_GAP",
     "ColumnLink",
     "ColumnParams",
@@ -42,6 +43,9 @@ RELAY_REPEATS = 2  # screen updates in a row that carry one relay
 # 60% more (oisac.experiments.column.hop_gain)
 TIME_GAP = 0.4
 TIME_GAP_MAX = 2.0  # s, the largest accepted (2 s is a road convoy's; a robot column needs far less)
+# s, the columns' search: at the smoother's 0.2 rad/s^2 a follower turning away at the 0.2 rad/s
+# limit takes 2 s to turn back towards the robot ahead; a third second sweeps back ~11 degrees
+SEARCH_TIME = 3.0
 
 
 @dataclass(frozen=True)
@@ -59,11 +63,17 @@ class ColumnParams:
             the difference as the column stops. A hop of the column is then string stable in
             its linearisation (:func:`oisac.experiments.column.hop_gain`); with a constant
             distance no hop with a delay is (Swaroop and Hedrick, 1996; Ploeg et al., 2011).
+        search_time: Seconds a follower that has lost sight of the robot ahead (no pose for
+            the config's ``hold_time``) turns in place towards where it last saw it, at the
+            law's heading gain ``k3``, before it stands still (0: it stands still at once). In a
+            turn the robot ahead can leave the side of a 57-degree view at 0.3 m from the
+            camera; standing still, the follower never sees it again.
     """
 
     relay_every: int = 0
     max_age: float = 1.5
     time_gap: float = 0.0
+    search_time: float = 0.0
 
     def __post_init__(self) -> None:
         if (
@@ -82,6 +92,9 @@ class ColumnParams:
         gap = self.time_gap
         if not (isinstance(gap, int | float) and not isinstance(gap, bool) and 0 <= gap <= TIME_GAP_MAX):
             raise InputError(f"ColumnParams.time_gap must lie in [0, {TIME_GAP_MAX:g}] s, got {gap!r}")
+        search = self.search_time
+        if not (isinstance(search, int | float) and not isinstance(search, bool) and 0 <= search <= 60):
+            raise InputError(f"ColumnParams.search_time must lie in [0, 60] s, got {search!r}")
 
     def spaced(self, s_bar: np.ndarray, v_own: float) -> np.ndarray:
         """The set-point ``s_bar`` ``[x, y, gamma]`` with the time gap at forward speed ``v_own`` (m/s).

@@ -367,7 +367,9 @@ class Follower:
             return coast[1].copy()  # a moving start before the first frame: keep going
         distrusted = cfg.crosscheck and not self._sources.trusted(t)
         self.trusted = not distrusted
-        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
+        if self.s_meas is not None and cfg.kind != "ekf" and self._searching(t):
+            target = self._search(t, self.s_meas)  # lost at the side of the view: turn towards it
+        elif self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
             # no fresh measurement (or, for oisac, no fresh packet): stop within the
             # smoother's limits
             target = np.zeros(2)
@@ -383,6 +385,19 @@ class Follower:
             rel = self._leader_now(t, self.s_meas)
             target = self._safety.apply(target, rel)
         return target
+
+    def _searching(self, t: float) -> bool:
+        """The follower lost the robot ahead (its pose or its packets) no longer than the search time ago."""
+        cfg = self.config
+        lost = min(self._last_seen + cfg.hold_time, self._last_packet + cfg.packet_hold_time)
+        return 0 < t - lost <= cfg.column.search_time
+
+    def _search(self, t: float, s_meas: np.ndarray) -> np.ndarray:
+        """Turn in place towards the robot ahead where it was last seen (:attr:`ColumnParams.search_time`)."""
+        rel = self._leader_now(t, s_meas)
+        lim = self.config.limits.omega_max
+        bearing = math.atan2(float(rel[1]), float(rel[0]))
+        return np.array([0.0, float(np.clip(self.config.gains.k3 * bearing, -lim, lim))])
 
     def _leader_now(self, t: float, s_meas: np.ndarray) -> np.ndarray:
         """``s_meas`` carried to ``t`` by the follower's own motion (the leader standing)."""

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from oisac.control.column import RELAY_EVERY, TIME_GAP, ColumnParams
+from oisac.control.column import RELAY_EVERY, SEARCH_TIME, TIME_GAP, ColumnParams
 from oisac.control.law import Gains
 from oisac.control.preview import PLAN_HORIZON
 from oisac.errors import InputError
@@ -38,9 +38,10 @@ from oisac.sim.world import CONTROL_DT
 __all__ = ["COLUMNS", "DESIGNS", "ColumnCase", "column_braking", "column_summary", "hop_gain", "run_case"]
 
 SETTLE_S = 2.0  # s, the start-up transient left out of the peak errors
-DESIGNS = {
-    "predecessor": ColumnParams(),  # each screen shows its robot's own velocity only
-    "leader": ColumnParams(relay_every=RELAY_EVERY),  # and relays the leader's speed (5 Hz, and on change)
+DESIGNS = {  # both search for the robot ahead when they lose it (SEARCH_TIME)
+    "predecessor": ColumnParams(search_time=SEARCH_TIME),  # each screen shows its own velocity only
+    # and relays the leader's speed (5 Hz, and on change)
+    "leader": ColumnParams(relay_every=RELAY_EVERY, search_time=SEARCH_TIME),
 }
 
 
@@ -142,13 +143,17 @@ def run_case(
     design: str = "predecessor",
     layout: ScreenLayout | None = None,
     time_gap: float = 0.0,
+    search_time: float | None = None,
 ) -> list[RunLog]:
     """Run one column experiment (the oisac follower on every robot) in ``design`` (see DESIGNS).
 
     ``layout``: every screen's layout (None: the built-in one). ``time_gap``: every follower's
-    (s, :attr:`ColumnParams.time_gap`; 0: the paper's constant distance).
+    (s, :attr:`ColumnParams.time_gap`; 0: the paper's constant distance). ``search_time``:
+    every follower's (s, :attr:`ColumnParams.search_time`; None: the design's).
     """
     column = replace(_design(design), time_gap=time_gap)
+    if search_time is not None:
+        column = replace(column, search_time=search_time)
     faults: dict[int, tuple[Fault, ...]] | None = None
     if case.blind is not None:
         hop, start, duration = case.blind

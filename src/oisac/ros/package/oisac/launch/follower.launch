@@ -12,6 +12,8 @@
   <arg name="column_design" default="predecessor"/>  <!-- predecessor | leader (publish ~relay) -->
   <!-- s of the follower's own speed added to the distance of s_bar (a column's spacing); 0: none -->
   <arg name="time_gap" default="0.0"/>
+  <!-- s the follower turns in place towards the robot ahead once it has lost it; 0: it stands -->
+  <arg name="search_time" default="0.0"/>
   <!-- meter the camera's exposure on the screen: the driver's exposure in, ~exposure_request out -->
   <arg name="exposure_control" default="false"/>
   <arg name="camera_exposure_topic" default="camera/rgb/exposure"/>
@@ -27,6 +29,7 @@
     <param name="layout" value="$(arg layout)"/>
     <param name="column_design" value="$(arg column_design)"/>
     <param name="time_gap" value="$(arg time_gap)"/>
+    <param name="search_time" value="$(arg search_time)"/>
     <param name="exposure_control" value="$(arg exposure_control)"/>
     <param name="camera_exposure_topic" value="$(arg camera_exposure_topic)"/>
   </node>

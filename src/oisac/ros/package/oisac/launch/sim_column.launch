@@ -18,6 +18,8 @@
   <arg name="column_design" default="leader"/>  <!-- leader | predecessor -->
   <!-- every follower's time gap, s (oisac.control.column.TIME_GAP); 0: a constant distance -->
   <arg name="time_gap" default="0.4"/>
+  <!-- s a follower that lost the robot ahead turns towards it (oisac.control.column.SEARCH_TIME) -->
+  <arg name="search_time" default="3.0"/>
   <arg name="relay" value="$(eval 'follower/relay' if arg('column_design') == 'leader' else '')"/>
   <arg name="plan" value="$(eval 'follower/plan' if arg('column_design') == 'leader' else '')"/>
   <param name="/use_sim_time" value="$(arg sim_time)"/>
@@ -44,6 +46,7 @@
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
       <arg name="time_gap" value="$(arg time_gap)"/>
+      <arg name="search_time" value="$(arg search_time)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -60,6 +63,7 @@
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
       <arg name="time_gap" value="$(arg time_gap)"/>
+      <arg name="search_time" value="$(arg search_time)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -76,6 +80,7 @@
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
       <arg name="time_gap" value="$(arg time_gap)"/>
+      <arg name="search_time" value="$(arg search_time)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -92,6 +97,7 @@
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
       <arg name="time_gap" value="$(arg time_gap)"/>
+      <arg name="search_time" value="$(arg search_time)"/>
     </include>
     <include file="$(find oisac)/launch/leader.launch">
       <arg name="velocity_topic" value="mobile_base/commands/velocity"/>
@@ -108,6 +114,7 @@
       <arg name="layout" value="$(arg layout)"/>
       <arg name="column_design" value="$(arg column_design)"/>
       <arg name="time_gap" value="$(arg time_gap)"/>
+      <arg name="search_time" value="$(arg search_time)"/>
     </include>
   </group>
 </launch>
