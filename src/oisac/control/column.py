@@ -60,14 +60,16 @@ class ColumnParams:
         time_gap: Constant time-headway spacing, s: the follower holds the robot ahead at its
             set-point's distance plus ``time_gap`` times its own forward speed (0: the paper's
             constant distance). At 0.3 m/s a gap of 0.4 s rides 0.12 m further back and closes
-            the difference as the column stops. A hop of the column is then string stable in
-            its linearisation (:func:`oisac.experiments.column.hop_gain`); with a constant
-            distance no hop with a delay is (Swaroop and Hedrick, 1996; Ploeg et al., 2011).
-        search_time: Seconds a follower that has lost sight of the robot ahead (no pose for
-            the config's ``hold_time``) turns in place towards where it last saw it, at the
-            law's heading gain ``k3``, before it stands still (0: it stands still at once). In a
-            turn the robot ahead can leave the side of a 57-degree view at 0.3 m from the
-            camera; standing still, the follower never sees it again.
+            the difference as the column stops. A hop of the column then amplifies no slow error
+            (below 5 rad/s) in its linearisation (:func:`oisac.experiments.column.hop_gain`);
+            at a constant distance every hop with a delay does (Swaroop and Hedrick, 1996;
+            Ploeg et al., 2011).
+        search_time: Seconds a follower that has lost the robot ahead (no pose for the
+            config's ``hold_time``, or no packet for its ``packet_hold_time``) turns in place
+            towards where it last saw it, at the law's heading gain ``k3``, before it stands
+            still (0: it stands still at once). In a turn the robot ahead can leave the side of
+            a 57-degree view at 0.3 m from the camera; standing still, the follower may never
+            see it again.
     """
 
     relay_every: int = 0
