@@ -56,13 +56,36 @@ def test_blend_of_an_anti_aliased_panel_is_blend_linear() -> None:
 
 
 def test_a_short_column_keeps_its_known_facts() -> None:
-    """With relays every follower decodes every frame; a 2-robot column is :func:`simulate`'s pair."""
+    """A relaying follower decodes the frames its control steps or its screen's publications use;
+    a 2-robot column is :func:`simulate`'s pair."""
     sc = builtin_scenarios()["straight"].with_(duration=1.0)
     logs = simulate_column(sc, 2, seed=1001, column=DESIGNS["leader"])
-    assert [len(log.frames) for log in logs] == [31, 31]  # 30 fps, t = 0 included
+    plain = simulate_column(sc, 2, seed=1001, column=DESIGNS["predecessor"])
+    stamps = [[f["t"] for f in log.frames] for log in logs]
+    used = [[f["t"] for f in log.frames] for log in plain]  # the frames the control steps use
+    # the last follower has no one behind it to relay to: the frames its control uses
+    assert stamps[1] == used[1]
+    # the first: those too, and the newest before each of its screen's 20 publications a second
+    assert set(used[0]) < set(stamps[0])
+    assert 20 <= len(stamps[0]) < 31  # of 31 frames at 30 fps, t = 0 included
     pair = simulate(sc, seed=1001)
     column = simulate_column(sc, 1, seed=1001, column=DESIGNS["predecessor"])[0]
     assert len(pair.frames) < 31  # the pair decodes only the frames its control steps use
+    assert len(simulate_column(sc, 2, seed=1001, column=DESIGNS["leader"], all_frames=True)[0].frames) == 31
     names = pair.rows[0].keys()
     for a, b in zip(pair.rows, column.rows, strict=True):
         assert np.array_equal([a[k] for k in names], [b[k] for k in names], equal_nan=True)
+
+
+def test_a_relaying_column_brakes_as_if_every_follower_decoded_every_frame() -> None:
+    """Decoding only the frames a control step or a publication uses changes no braking by 2 mm."""
+    from oisac.experiments.column import ColumnCase, column_summary
+    from oisac.experiments.formation import braking_scenario
+
+    case = ColumnCase("braking, 4 robots", braking_scenario(0.3), 3, braking=True)
+    column = DESIGNS["leader"]
+    few = column_summary(case, simulate_column(case.scenario, 3, seed=2, column=column))
+    every = column_summary(case, simulate_column(case.scenario, 3, seed=2, column=column, all_frames=True))
+    for a, b in zip(few["followers"], every["followers"], strict=True):
+        assert a["braking_m"] == pytest.approx(b["braking_m"], abs=0.002)
+        assert a["min_gap_m"] == pytest.approx(b["min_gap_m"], abs=0.002)

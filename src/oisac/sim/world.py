@@ -75,6 +75,11 @@ def control_after(t: float, next_control: float) -> float:
     return next_control + CONTROL_DT * math.ceil((t - next_control - 1e-9) / CONTROL_DT)
 
 
+def _popped(arrival: float) -> float:
+    """The substep whose frame pop hands over a frame arriving at ``arrival``."""
+    return SUBSTEP * math.ceil(arrival / SUBSTEP - 1e-6)
+
+
 def _state(gap: np.ndarray) -> tuple[int, int]:
     """The acceleration state a screen shows: the sign of the velocity still to go, per component."""
     return (
@@ -273,7 +278,7 @@ class World:
             if t >= next_frame - 1e-9:
                 next_frame += frame_every
                 for i, hop in enumerate(self.hops):
-                    self._frame(i, hop, t, next_frame, next_control, all_frames, frame_hook)
+                    self._frame(i, hop, t, (next_frame, next_control, next_pub), all_frames, frame_hook)
             for hop in self.hops:
                 for stamp, result in hop.latency.pop(t):  # frames keep their exposure stamps
                     hop.brain.observe(stamp, result, received=t)
@@ -311,19 +316,22 @@ class World:
         i: int,
         hop: Hop,
         t: float,
-        next_frame: float,
-        next_control: float,
+        nexts: tuple[float, float, float],
         all_frames: bool,
         frame_hook: Callable[[float, np.ndarray, RxResult], None] | None,
     ) -> None:
+        next_frame, next_control, next_pub = nexts
         shown = hop.eye.record(t, hop.ahead.shown(t + self.pipe_t0))  # what the screen ahead shows
         # decode a frame if the control step that first sees it comes before the next one arrives
         seen_at = control_after(hop.latency.arrival(t), next_control)
-        # (with relays, every frame: as a follower node on a robot does, it relays what it sees at
-        # once; relaying only from the frames the control steps use brakes the column's tail no
-        # shorter than predecessor-only)
-        every = all_frames or self.config.column.relays
-        if every or hop.latency.arrival(next_frame, 1) > seen_at + 1e-9:
+        after = hop.latency.arrival(next_frame, 1)
+        # with relays, also the newest frame before each publication of its own screen: what it
+        # relays there is what a follower node that decodes every frame would relay (the frames in
+        # between are superseded before any publication sees them; the same braking to 1 mm, seeds
+        # 1-5). The last follower's screen has no one behind it to relay to.
+        relays = self.config.column.relays and i < len(self.hops) - 1
+        newest = relays and _popped(after) >= self._publication_after(hop.latency.arrival(t), next_pub) - 1e-9
+        if all_frames or after > seen_at + 1e-9 or newest:
             poses = (self._ahead_pose(i), hop.pose)
             hook = frame_hook if i == 0 else None
             result = hop.eye.shoot(t, shown, poses, float(hop.u_base[1]), self.limits, hook)
@@ -333,6 +341,13 @@ class World:
                 hop.latency.push(t, result)
         else:
             hop.latency.skip(t)
+
+    def _publication_after(self, arrival: float, next_pub: float) -> float:
+        """The first publication that sees a frame arriving at ``arrival`` (after its pop)."""
+        pop, period = _popped(arrival), 1.0 / self.scenario.f_pub
+        if pop + 1e-9 < next_pub:
+            return next_pub
+        return next_pub + period * (math.floor((pop + 1e-9 - next_pub) / period) + 1)
 
     def _physics(self, t: float, stopped: bool) -> None:
         """One substep of physics.
