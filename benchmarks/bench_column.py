@@ -5,8 +5,9 @@ Run:  python benchmarks/bench_column.py [--seconds 20] [--design leader|predeces
 Issue 11's goal: a 5-robot column (4 followers) takes at most 5x a 2-robot run (1 follower).
 Two 2-robot references: the standard pair (predecessor-only: nothing to relay, so it decodes only
 the frames its control steps use), and a 2-robot column of the same design. In the
-predecessor-plus-leader design every follower decodes every camera frame (30 a second), as a
-follower node on a robot does, to relay what it sees at once: its 2-robot column does too.
+predecessor-plus-leader design a follower with a robot behind it also decodes the newest frame
+before each publication of its own screen (about 20 a second), what a follower node that decodes
+every frame would relay; the last follower, and so a 2-robot column's, only those of its control.
 CPU time of this process (OpenCV on one thread), so that other load on the machine does not count;
 a loaded machine still slows a run's CPU time (shared caches), so ``--repeat N`` takes the shortest
 of N runs of each row.
@@ -56,7 +57,7 @@ def main() -> int:
     )
     print("|---|---|---|---|---|---|---|")
     for design in args.design or ["predecessor", "leader"]:
-        # a 2-robot column of the design: with relays its one follower decodes every frame too
+        # a 2-robot column of the design (its one follower is the last: its control's frames)
         own = base if design == "predecessor" else _cpu(sc, 1, design, rep)
         for followers in (1, 2, 3, 4):
             cpu = own if followers == 1 else _cpu(sc, followers, design, rep)
