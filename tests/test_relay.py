@@ -134,9 +134,12 @@ def test_in_a_relaying_column_each_follower_reads_relays_and_acts_on_its_predece
         if i > 0:
             # what it takes from the robot ahead is that robot's own command, not the relayed leader
             assert np.nanmedian(np.abs(log.column("v_rx") - log.column("v_l_cmd"))) < 0.03
-    # the first follower's screen shows the leader's own packets; the leader shows no relay
-    first = simulate_column(sc, 1, seed=1001, column=ColumnParams(relay_every=4))[0]
-    assert first.rows == logs[0].rows
+    # the first follower's screen shows the leader's own packets; the leader shows no relay: with
+    # every frame decoded (the simulator otherwise decodes fewer for the last follower of a
+    # column, which relays to no one) it is the same robot with or without robots behind it
+    column = ColumnParams(relay_every=4)
+    first = simulate_column(sc, 1, seed=1001, column=column, all_frames=True)[0]
+    assert first.rows == simulate_column(sc, 3, seed=1001, column=column, all_frames=True)[0].rows
 
 
 def test_each_link_of_a_column_has_its_own_key_derived_from_the_fleets():
@@ -156,10 +159,11 @@ def test_each_link_of_a_column_has_its_own_key_derived_from_the_fleets():
 def test_a_keyed_relaying_column_reads_every_link_with_its_own_key():
     sc = braking_scenario(0.3).with_(duration=5.0)
     logs = simulate_column(sc, 3, seed=1001, key=LinkKey.generate(), column=ColumnParams(relay_every=4))
-    for log in logs:
-        # every frame is decoded (30 a second), and a frame showing the screen's last packet again
-        # is a replay: what counts is that the packets of the screen ahead keep being accepted
-        assert sum(f["ok"] for f in log.frames) / sc.duration > 12.0
+    for i, log in enumerate(logs):
+        # a follower with a robot behind it decodes about 20 frames a second, the last one the 10
+        # its control steps use, and a frame showing the screen's last packet again is a replay:
+        # what counts is that the packets of the screen ahead keep being accepted
+        assert sum(f["ok"] for f in log.frames) / sc.duration > (12.0 if i < len(logs) - 1 else 8.0)
         assert log.column("trusted").min() == 1.0
         assert log.column("distance").min() > COLLISION_RADIUS + 0.2
 
