@@ -300,6 +300,23 @@ def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env)
     assert "/paper_follower/diagnostics" in topics  # configured and running
 
 
+def test_follower_node_takes_a_columns_time_gap_and_search_and_refuses_a_bad_gap(ros_env):
+    env, start = ros_env
+    start("oisac.ros.follower_node", "column_follower", time_gap=0.4, search_time=3.0)
+    bad = start("oisac.ros.follower_node", "bad_gap_follower", time_gap=-1.0)
+    assert bad.wait(timeout=30) != 0
+    assert bad.stderr is not None
+    assert b"~follower: ColumnParams.time_gap must lie in [0, 2] s, got -1.0" in bad.stderr.read()
+    deadline = time.monotonic() + 30
+    topics: list[str] = []
+    while time.monotonic() < deadline and "/column_follower/diagnostics" not in topics:
+        time.sleep(0.5)
+        topics = subprocess.run(
+            ["rostopic", "list"], env=env, capture_output=True, text=True, timeout=30
+        ).stdout.split()
+    assert "/column_follower/diagnostics" in topics  # configured and running
+
+
 def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
     """A planned stop 2.5 s ahead: shown as plan packets from the horizon before it is due, counting down."""
     from sensor_msgs.msg import Image
