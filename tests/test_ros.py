@@ -284,20 +284,24 @@ def test_keyed_link_over_ros_survives_a_follower_restart(ros_env, tmp_path):
     assert bad_lead.stderr is not None and b"~key_max_lead must be in [0, 4] s" in bad_lead.stderr.read()
 
 
+def _topic_appears(env: dict[str, str], topic: str, seconds: float = 30.0) -> bool:
+    """Whether ``topic`` is advertised on the master within ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        listed = subprocess.run(["rostopic", "list"], env=env, capture_output=True, text=True, timeout=30)
+        if topic in listed.stdout.split():
+            return True
+        time.sleep(0.5)
+    return False
+
+
 def test_follower_node_runs_the_paper_follower_and_refuses_unknown_ones(ros_env):
     env, start = ros_env
     start("oisac.ros.follower_node", "paper_follower", follower="paper")
     bogus = start("oisac.ros.follower_node", "bogus_follower", follower="bogus")
     assert bogus.wait(timeout=30) != 0
     assert bogus.stderr is not None and b"~follower: follower must be one of" in bogus.stderr.read()
-    deadline = time.monotonic() + 30
-    topics: list[str] = []
-    while time.monotonic() < deadline and "/paper_follower/diagnostics" not in topics:
-        time.sleep(0.5)
-        topics = subprocess.run(
-            ["rostopic", "list"], env=env, capture_output=True, text=True, timeout=30
-        ).stdout.split()
-    assert "/paper_follower/diagnostics" in topics  # configured and running
+    assert _topic_appears(env, "/paper_follower/diagnostics")  # configured and running
 
 
 def test_follower_node_takes_a_columns_time_gap_and_search_and_refuses_a_bad_gap(ros_env):
@@ -307,14 +311,7 @@ def test_follower_node_takes_a_columns_time_gap_and_search_and_refuses_a_bad_gap
     assert bad.wait(timeout=30) != 0
     assert bad.stderr is not None
     assert b"~follower: ColumnParams.time_gap must lie in [0, 2] s, got -1.0" in bad.stderr.read()
-    deadline = time.monotonic() + 30
-    topics: list[str] = []
-    while time.monotonic() < deadline and "/column_follower/diagnostics" not in topics:
-        time.sleep(0.5)
-        topics = subprocess.run(
-            ["rostopic", "list"], env=env, capture_output=True, text=True, timeout=30
-        ).stdout.split()
-    assert "/column_follower/diagnostics" in topics  # configured and running
+    assert _topic_appears(env, "/column_follower/diagnostics")  # configured and running
 
 
 def test_the_leader_screen_shows_its_planners_next_stop_ahead_of_time(ros_env):
