@@ -467,17 +467,23 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     }
     try:
         time.sleep(5.0)
-        hops = {}
-        for robot in ("robot1", "robot2"):  # what each follower relays of the leader, and from how far
-            echo = subprocess.run(
-                ["rostopic", "echo", "-n", "1", f"/{robot}/follower/relay"],
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=60,
-            )
-            data = echo.stdout.split("data: [")[1].split("]")[0]
-            hops[robot] = [float(x) for x in data.split(",")]
+        hops: dict[str, list[float]] = {}
+        # what each follower relays of the leader, and from how far; the leader starts once every
+        # node is connected, so on a slow machine the first relays two hops on may still be of
+        # the leader standing: read them again until the moving leader has come through (its
+        # 9 s at 0.1 m/s)
+        deadline = time.monotonic() + 8.0
+        while not hops or (hops["robot2"][0] < 0.05 and time.monotonic() < deadline):
+            for robot in ("robot1", "robot2"):
+                echo = subprocess.run(
+                    ["rostopic", "echo", "-n", "1", f"/{robot}/follower/relay"],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=60,
+                )
+                data = echo.stdout.split("data: [")[1].split("]")[0]
+                hops[robot] = [float(x) for x in data.split(",")]
         text = proc.communicate(timeout=180)[0]
         plans = {}
         for robot, echo in plan_echo.items():
