@@ -46,6 +46,7 @@ TIME_GAP_MAX = 2.0  # s, the largest accepted (2 s is a road convoy's; a robot c
 # s, the columns' search: at the smoother's 0.2 rad/s^2 a follower turning away at the 0.2 rad/s
 # limit takes 2 s to turn back towards the robot ahead; a third second sweeps back ~11 degrees
 SEARCH_TIME = 3.0
+SEARCH_TIME_MAX = 60.0  # s, the longest search accepted
 
 
 @dataclass(frozen=True)
@@ -91,12 +92,10 @@ class ColumnParams:
         age = self.max_age
         if not (isinstance(age, int | float) and math.isfinite(age) and 0 < age <= RELAY_AGE_MAX):
             raise InputError(f"ColumnParams.max_age must lie in (0, {RELAY_AGE_MAX:.2f}] s, got {age!r}")
-        gap = self.time_gap
-        if not (isinstance(gap, int | float) and not isinstance(gap, bool) and 0 <= gap <= TIME_GAP_MAX):
-            raise InputError(f"ColumnParams.time_gap must lie in [0, {TIME_GAP_MAX:g}] s, got {gap!r}")
-        search = self.search_time
-        if not (isinstance(search, int | float) and not isinstance(search, bool) and 0 <= search <= 60):
-            raise InputError(f"ColumnParams.search_time must lie in [0, 60] s, got {search!r}")
+        for name, most in (("time_gap", TIME_GAP_MAX), ("search_time", SEARCH_TIME_MAX)):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and not isinstance(value, bool) and 0 <= value <= most):
+                raise InputError(f"ColumnParams.{name} must lie in [0, {most:g}] s, got {value!r}")
 
     def spaced(self, s_bar: np.ndarray, v_own: float) -> np.ndarray:
         """The set-point ``s_bar`` ``[x, y, gamma]`` with the time gap at forward speed ``v_own`` (m/s).

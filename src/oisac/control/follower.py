@@ -367,12 +367,14 @@ class Follower:
             return coast[1].copy()  # a moving start before the first frame: keep going
         distrusted = cfg.crosscheck and not self._sources.trusted(t)
         self.trusted = not distrusted
-        if self.s_meas is not None and cfg.kind != "ekf" and self._searching(t):
-            target = self._search(t, self.s_meas)  # lost at the side of the view: turn towards it
-        elif self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
-            # no fresh measurement (or, for oisac, no fresh packet): stop within the
+        if self.s_meas is None or t - self._last_seen > cfg.hold_time or stale_link:
+            # no fresh measurement (or, for oisac, no fresh packet): in a column, turn towards
+            # where the robot ahead was last seen for the search time; then stop within the
             # smoother's limits
-            target = np.zeros(2)
+            if self.s_meas is not None and cfg.kind != "ekf" and self._searching(t):
+                target = self._search(t, self.s_meas)
+            else:
+                target = np.zeros(2)
         elif distrusted:
             # the packets contradict the leader's measured motion: sensing alone, the leader's
             # velocity as the camera sees it (standing, until a fit exists)
@@ -387,10 +389,10 @@ class Follower:
         return target
 
     def _searching(self, t: float) -> bool:
-        """The follower lost the robot ahead (its pose or its packets) no longer than the search time ago."""
+        """The follower, which has lost the robot ahead, lost it no longer than the search time ago."""
         cfg = self.config
-        lost = min(self._last_seen + cfg.hold_time, self._last_packet + cfg.packet_hold_time)
-        return 0 < t - lost <= cfg.column.search_time
+        since = min(self._last_seen + cfg.hold_time, self._last_packet + cfg.packet_hold_time)
+        return t - since <= cfg.column.search_time
 
     def _search(self, t: float, s_meas: np.ndarray) -> np.ndarray:
         """Turn in place towards the robot ahead where it was last seen (:attr:`ColumnParams.search_time`)."""

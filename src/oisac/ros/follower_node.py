@@ -153,20 +153,16 @@ class FollowerNode:
             if design not in ("predecessor", "leader"):
                 raise rospy.ROSInitException(f"~column_design must be predecessor or leader, got {design!r}")
             # a column's spacing: s of the follower's own speed added to the distance of s_bar
-            time_gap = rospy.get_param("~time_gap", 0.0)
-            if isinstance(time_gap, bool) or not isinstance(time_gap, int | float):
-                raise rospy.ROSInitException(f"~time_gap must be a number of seconds, got {time_gap!r}")
+            time_gap = rospy.get_param("~time_gap", 0.0)  # checked by ColumnParams
             relay_every = RELAY_EVERY if design == "leader" else 0
             # s a follower that lost the robot ahead turns in place towards where it saw it
             search_time = rospy.get_param("~search_time", 0.0)
-            if isinstance(search_time, bool) or not isinstance(search_time, int | float):
-                raise rospy.ROSInitException(f"~search_time must be a number of seconds, got {search_time!r}")
         if kind == "ekf":
             common["ekf"] = tuned_ekf()  # the benchmark as tuned (oisac tune-ekf), as in the simulator
         try:
             if kind != "paper":
                 common["column"] = ColumnParams(
-                    relay_every=relay_every, time_gap=float(time_gap), search_time=float(search_time)
+                    relay_every=relay_every, time_gap=time_gap, search_time=search_time
                 )
             self.config = FollowerConfig.for_kind(kind, **common)
         except OisacError as err:

@@ -115,8 +115,8 @@ class SimPairNode:
         # the followers' time gap (their ~time_gap), so that the errors logged are from the
         # set-point they hold
         try:
-            self._spacing = ColumnParams(time_gap=float(rospy.get_param("~time_gap", 0.0)))
-        except (TypeError, ValueError, OisacError) as err:
+            self._spacing = ColumnParams(time_gap=rospy.get_param("~time_gap", 0.0))
+        except OisacError as err:
             raise rospy.ROSInitException(f"~time_gap: {err}") from None
         self.layout = layout_param(Mode.parse(sc.follower.mode))
         seed = int(rospy.get_param("~seed", sc.seed))

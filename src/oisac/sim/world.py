@@ -168,7 +168,7 @@ class World:
         display = DisplaySettings(scenario.f_pub, scenario.t_tx, scenario.queue_size)
         base_limits = (robot.accel_max_v, robot.accel_max_w)
         self.hops: list[Hop] = []
-        pose = np.zeros(3)
+        pose, s0 = np.zeros(3), self._s0()
         for i, trial in enumerate(trials):
             rng = np.random.default_rng(np.random.SeedSequence([trial.seed, 7]))
             link_key = None if key is None else key.for_link(i + 1)  # each link its own key
@@ -197,12 +197,12 @@ class World:
                 hop.relays = RelaySchedule(config.column.relay_every)
                 hop.plans = PlanSchedule()
             self.hops.append(hop)
-            pose = pose_behind(pose, self._s0())
+            pose = pose_behind(pose, s0)
         first = trials[0]
         self.leader_base = KobukiBase(
             robot.leader_tau, robot.dead_time, base_limits, first.leader_ratio, SUBSTEP
         )
-        self._leader = Body(self.leader_base, world_leader(self.hops[0].pose, self._s0()))
+        self._leader = Body(self.leader_base, world_leader(self.hops[0].pose, s0))
         self.u_lcmd = np.zeros(2)  # the leader's command (what its screen shows)
         self.u_leader = np.zeros(2)  # actual leader velocity
         self.pipe_t0 = 0.0  # the display pipelines' clocks run ahead by this much
@@ -323,14 +323,15 @@ class World:
         next_frame, next_control, next_pub = nexts
         shown = hop.eye.record(t, hop.ahead.shown(t + self.pipe_t0))  # what the screen ahead shows
         # decode a frame if the control step that first sees it comes before the next one arrives
-        seen_at = control_after(hop.latency.arrival(t), next_control)
+        arrival = hop.latency.arrival(t)
+        seen_at = control_after(arrival, next_control)
         after = hop.latency.arrival(next_frame, 1)
         # with relays, also the newest frame before each publication of its own screen: what it
         # relays there is what a follower node that decodes every frame would relay (the frames in
         # between are superseded before any publication sees them; the same braking to 1 mm, seeds
         # 1-5). The last follower's screen has no one behind it to relay to.
         relays = self.config.column.relays and i < len(self.hops) - 1
-        newest = relays and _popped(after) >= self._publication_after(hop.latency.arrival(t), next_pub) - 1e-9
+        newest = relays and _popped(after) >= self._publication_after(arrival, next_pub) - 1e-9
         if all_frames or after > seen_at + 1e-9 or newest:
             poses = (self._ahead_pose(i), hop.pose)
             hook = frame_hook if i == 0 else None
