@@ -47,6 +47,7 @@ def _trial(args: tuple[str, float, str, int]) -> dict[str, Any]:
         "peak": [r["peak_m"] for r in rows],
         "closest": min(r["min_gap_m"] for r in rows),
         "ratios": out["string_ratios"],
+        "deviations": out["deviation_ratios"],
     }
 
 
@@ -105,8 +106,8 @@ def tables(trials: list[dict[str, Any]]) -> str:
     out = [
         "| stop | spacing | design | braking, followers 1-4 (mean, m) | worst trial (m) "
         "| peak error, followers 1-4 (mean, m) | string ratio max, each seed | trials string stable "
-        "| closest (m) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| deviation ratio max, each seed | closest (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for stop, gap, design in itertools.product(STOPS, GAPS, DESIGNS):
         rs = sorted(
@@ -117,10 +118,12 @@ def tables(trials: list[dict[str, Any]]) -> str:
             continue
         braking, peak = np.array([r["braking"] for r in rs]), np.array([r["peak"] for r in rs])
         worst = [max(r["ratios"]) for r in rs]
+        dev = [max(r["deviations"]) for r in rs]
         out.append(
             f"| {stop} | {_spacing(gap)} | {design} | {_nums(braking.mean(axis=0))} | {braking.max():.3f} "
             f"| {_nums(peak.mean(axis=0))} | {', '.join(f'{w:.2f}' for w in worst)} "
-            f"| {sum(w <= 1.0 for w in worst)} of {len(rs)} | {min(r['closest'] for r in rs):.3f} |"
+            f"| {sum(w <= 1.0 for w in worst)} of {len(rs)} | {', '.join(f'{w:.2f}' for w in dev)} "
+            f"| {min(r['closest'] for r in rs):.3f} |"
         )
     out += [
         "",

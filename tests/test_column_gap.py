@@ -33,14 +33,17 @@ def test_a_constant_distance_without_delay_is_neutral_and_with_the_links_delay_a
     still = dataclasses.replace(RobotModel(), follower_tau=0.0, dead_time=0.0)
     assert hop_gain(0.0, link_delay=0.0, pose_delay=0.0, robot=still) == pytest.approx(1.0, abs=1e-12)
     # the column's delays (0.215 s link, 0.13 s pose, the Kobuki): slow errors (below 5 rad/s; a
-    # braking takes 0.6 s) grow at every hop with a constant distance, and not with the time gap
-    # even with 60% more link delay
+    # braking takes 0.6 s) grow at every hop with a constant distance by 11.5%
     assert hop_gain(0.0, band=5.0) > 1.1
-    assert 1.0 - 1e-6 < hop_gain(TIME_GAP, band=5.0) <= 1.0  # 1 only as the frequency goes to 0
-    assert hop_gain(TIME_GAP, link_delay=0.35, band=5.0) <= 1.0
-    assert hop_gain(0.3, link_delay=0.35, band=5.0) > 1.02  # a shorter gap does not suffice
-    # up to the control's Nyquist frequency the gap trades slow errors for a little fast noise
-    assert 1.0 < hop_gain(TIME_GAP) < hop_gain(0.0)
+    # a follower that took the speed ahead as it came: with the time gap, no slow error grows
+    # even with 60% more link delay, but fast ones do (7% near the control's Nyquist frequency)
+    assert 1.0 - 1e-6 < hop_gain(TIME_GAP, band=5.0, headway=False) <= 1.0
+    assert hop_gain(TIME_GAP, link_delay=0.35, band=5.0, headway=False) <= 1.0
+    assert hop_gain(0.3, link_delay=0.35, band=5.0, headway=False) > 1.02  # a shorter gap does not do
+    assert 1.07 < hop_gain(TIME_GAP, headway=False) < hop_gain(0.0)
+    # with the headway filter (the design) no error grows by more than 0.2% at any frequency
+    assert 1.0 < hop_gain(TIME_GAP) < 1.002
+    assert hop_gain(TIME_GAP, link_delay=0.35) < 1.015
 
 
 def _braking(time_gap: float) -> tuple[list[dict[str, float]], list[np.ndarray], list[np.ndarray]]:

@@ -8,16 +8,24 @@ next one relays what the robot ahead relayed, one hop and its own delay older. A
 each hop adds the time from the frame's exposure to the moment it shows the value, plus the
 nominal display delay of the screen it read it from (``link_latency``), and the wire rounds up.
 
-A follower uses the relayed speed one way only: extrapolated to now at the leader's
-acceleration limit, it caps the velocity feed-forward the control law takes from the robot
-ahead. The leader's braking reaches every follower about a hop's control and actuation delay
-earlier than through the robots in between; a relayed value can slow a follower, never speed
-it up, so a relay that lies cannot push a follower into the robot ahead.
+A follower uses the relayed speed one way only: it caps the velocity feed-forward the control
+law takes from the robot ahead. At a constant distance the cap is the leader's speed carried to
+now at its acceleration limit; with a time gap it is the leader's speed through one low-pass a
+hop (:class:`Headway`), the speed the follower would drive at its best. The leader's braking
+reaches every follower about a hop's control and actuation delay earlier than through the
+robots in between; a relayed value can slow a follower, never speed it up, so a relay that lies
+cannot push a follower into the robot ahead.
+
+With a time gap a follower also takes the robot ahead's own speed through a :class:`Headway`:
+then the spacing error stays zero while the column changes speed, where a follower that took
+the speed ahead as it came braked with the robot ahead and stopped the gap's ``h v`` too far
+back.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,14 +41,17 @@ __all__ = [
     "TIME_GAP",
     "ColumnLink",
     "ColumnParams",
+    "Headway",
     "RelaySchedule",
 ]
 
 RELAY_EVERY = 4  # the predecessor-plus-leader design's cadence: 5 relays a second at 20 Hz
 RELAY_REPEATS = 2  # screen updates in a row that carry one relay
-# s, the columns' time gap: the least at which a hop's linearisation amplifies no error slower
-# than 5 rad/s (a braking takes 0.6 s) with up to 0.35 s of link delay, the nominal 0.215 s and
-# 60% more (oisac.experiments.column.hop_gain)
+# s, the columns' time gap. With the follower's Headway filter one hop's linearisation amplifies
+# no error by more than 0.14% (at 0.26 rad/s) with the nominal 0.215 s of link delay, 1.4% with
+# 0.35 s; a follower that took the speed ahead as it came amplified fast errors by 7% (near the
+# control's Nyquist frequency), and 0.4 s was the least gap at which it amplified none slower
+# than 5 rad/s (oisac.experiments.column.hop_gain)
 TIME_GAP = 0.4
 TIME_GAP_MAX = 2.0  # s, the largest accepted (2 s is a road convoy's; a robot column needs far less)
 # s, the columns' search: at the smoother's 0.2 rad/s^2 a follower turning away at the 0.2 rad/s
@@ -61,10 +72,12 @@ class ColumnParams:
         time_gap: Constant time-headway spacing, s: the follower holds the robot ahead at its
             set-point's distance plus ``time_gap`` times its own forward speed (0: the paper's
             constant distance). At 0.3 m/s a gap of 0.4 s rides 0.12 m further back and closes
-            the difference as the column stops. A hop of the column then amplifies no slow error
-            (below 5 rad/s) in its linearisation (:func:`oisac.experiments.column.hop_gain`);
-            at a constant distance every hop with a delay does (Swaroop and Hedrick, 1996;
-            Ploeg et al., 2011).
+            the difference as the column stops; the follower takes the speed ahead through a
+            :class:`Headway`, so that it closes the difference while it brakes. A hop of the
+            column then amplifies errors by at most 0.14% in its linearisation
+            (:func:`oisac.experiments.column.hop_gain`); at a constant distance every hop with
+            a delay amplifies slow errors, by 11.5% (Swaroop and Hedrick, 1996; Ploeg et al.,
+            2011).
         search_time: Seconds a follower that has lost the robot ahead (no pose for the
             config's ``hold_time``, or no packet for its ``packet_hold_time``) turns in place
             towards where it last saw it, at the law's heading gain ``k3``, before it stands
@@ -156,10 +169,11 @@ class ColumnLink:
         self.leader_accel = leader_accel
         self._own: _Heard | None = None  # the robot ahead's own packets, as if it were the leader
         self._relayed: _Heard | None = None  # the robot ahead's relays
+        self._profile: Headway | None = None  # with a time gap: the leader's speed, low-passed
 
     def reset(self) -> None:
         """Forget everything (a clock fault)."""
-        self._own = self._relayed = None
+        self._own = self._relayed = self._profile = None
 
     def heard(self, stamp: float, packet: Packet) -> None:
         """Take in a fresh packet of the robot ahead, from a frame exposed at ``stamp`` (s)."""
@@ -205,3 +219,134 @@ class ColumnLink:
         if r.accel >= 0 or r.v <= 0:
             return None
         return max(r.v - self.leader_accel * (age + ahead), 0.0)
+
+    def leader_profile(
+        self, t: float, ahead: float = 0.0, planned: Callable[[float], float | None] | None = None
+    ) -> float | None:
+        """With a time gap: the leader's speed at ``t + ahead`` (s) through one low-pass a hop.
+
+        Follower ``n`` of a column at its best drives the leader's speed through ``n``
+        low-passes (:class:`Headway`); ``n`` is the relay's hop count plus one. Each relay gives
+        the leader's speed at the moment it had it (its age back from the frame's exposure);
+        from the last one it goes on at its acceleration state's limit (not below zero), and
+        under ``planned(s)``, the leader's planned speed at ``s`` (m/s; None: none). None
+        without a young relay (the first follower, whose robot ahead is the leader; the
+        predecessor-only design).
+        """
+        heard, h = self._relayed, self.params.time_gap
+        if not self.params.relays or heard is None or h <= 0:
+            self._profile = None
+            return None
+        r = heard.relay
+        age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+        if age > self.params.max_age:
+            self._profile = None
+            return None
+        had = heard.stamp - r.age - self.link_latency  # when the leader had the speed r.v
+        rate = float(np.sign(r.accel)) * self.leader_accel
+        if self._profile is None or self._profile.stages != r.hops + 1:
+            self._profile = Headway(h, r.hops + 1)
+        self._profile.advance(had, r.v, abs(rate) or None)
+        return self._profile.output(t + ahead, rate, planned)
+
+
+class Headway:
+    """The speed feed-forward of a follower with a time gap: the speed ahead through low-passes.
+
+    With a constant time gap ``h`` the spacing error ``e = gap - d - h v`` stays zero when the
+    follower's speed is the robot ahead's through ``1 / (1 + h s)``: then
+    ``de/dt = v_ahead - v - h dv/dt = 0`` (the constant time-headway policy's feed-forward,
+    Ploeg et al. 2011). A follower that took the robot ahead's speed at once would brake with it
+    and stop ``h v`` too far back. So follower ``n`` of a column drives the leader's speed
+    through ``n`` such low-passes (``stages``).
+
+    The speed is known only some time after it held, so the filters run on its own time line:
+    each speed comes with the moment it held. Between two speeds the input runs linearly, or,
+    for a speed reached at a known acceleration limit (a robot braking at it), holds and then
+    ramps at that limit. :meth:`output` carries the filters on to a later time without
+    changing their state.
+
+    Args:
+        time_gap: ``h``, s (positive).
+        stages: Low-passes in a row (at least 1).
+    """
+
+    STEP = 0.01  # s, the integration step (a fortieth of the default time gap)
+
+    def __init__(self, time_gap: float, stages: int = 1) -> None:
+        self.time_gap, self.stages = time_gap, stages
+        self._at: float | None = None  # the time the filters have reached
+        self._v = 0.0  # the input there
+        self._y = [0.0] * stages
+
+    @property
+    def started(self) -> bool:
+        """The filters hold a state (after :meth:`reset` with a time, or a first :meth:`advance`)."""
+        return self._at is not None
+
+    def reset(self, at: float | None = None, v: float = 0.0) -> None:
+        """Forget the past; with ``at``, start in a steady state at speed ``v`` (m/s) at ``at`` (s)."""
+        self._at, self._v, self._y = at, v, [v] * self.stages
+
+    def advance(self, at: float, v: float, rate: float | None = None) -> None:
+        """Take in the speed ``v`` (m/s) that held at ``at`` (s).
+
+        ``rate``: the limit (m/s^2) at which it was reached, or None (the input ran linearly).
+        A speed no newer than the last one replaces it from there on.
+        """
+        if self._at is None:
+            self.reset(at, v)
+            return
+        s0, v0 = self._at, self._v
+        if at <= s0:
+            self._v = v
+            return
+        if rate is None or rate <= 0:
+
+            def u(s: float) -> float:
+                return v0 + (v - v0) * (s - s0) / (at - s0)
+        else:
+
+            def u(s: float) -> float:  # as late as the limit allows
+                return v + float(np.clip(v0 - v, -rate * (at - s), rate * (at - s)))
+
+        self._y = self._run(self._y, s0, at, u)
+        self._at, self._v = at, v
+
+    def output(
+        self, t: float, rate: float = 0.0, cap: Callable[[float], float | None] | None = None
+    ) -> float:
+        """The last filter's output at ``t`` (s); the state stays where it was.
+
+        From the last speed the input goes on at ``rate`` (m/s^2; not below zero when slowing)
+        and under ``cap(s)`` (m/s; None: no cap).
+        """
+        if self._at is None:
+            raise InputError("Headway.output before any speed")
+        s0, v0 = self._at, self._v
+        if t <= s0:
+            return self._y[-1]
+
+        def u(s: float) -> float:
+            x = v0 + rate * (s - s0)
+            x = max(x, 0.0) if rate < 0 else x
+            most = None if cap is None else cap(s)
+            return x if most is None else min(x, most)
+
+        return self._run(list(self._y), s0, t, u)[-1]
+
+    def _run(self, y: list[float], t0: float, t1: float, u: Callable[[float], float]) -> list[float]:
+        settled = 20.0 * self.time_gap  # beyond it the past has decayed to e^-20
+        if t1 - t0 > settled:
+            t0 = t1 - settled
+            y = [u(t0)] * self.stages
+        steps = max(1, math.ceil((t1 - t0) / self.STEP - 1e-9))
+        dt = (t1 - t0) / steps
+        a = 1.0 - math.exp(-dt / self.time_gap)
+        for k in range(steps):
+            x = u(t0 + (k + 0.5) * dt)  # each stage's input at the step's middle
+            for i in range(self.stages):
+                old = y[i]
+                y[i] += a * (x - old)
+                x = 0.5 * (old + y[i])
+        return y

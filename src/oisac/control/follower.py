@@ -34,7 +34,7 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
-from oisac.control.column import ColumnLink
+from oisac.control.column import ColumnLink, Headway
 from oisac.control.config import FollowerConfig
 from oisac.control.ekf_runner import EkfRunner
 from oisac.control.freshness import PacketFreshness, StepClock
@@ -126,6 +126,9 @@ class Follower:
         self._newest: tuple[float, Selected | None, float] | None = None  # (exposure, measurement, arrival)
         self._selected: tuple[RxResult, Selected | None] | None = None
         self._seen_stamp = -math.inf  # exposure stamp of the last pose measurement
+        self._headway = Headway(config.column.time_gap) if config.column.time_gap > 0 else None
+        # when the speed received held, and the limit it ramped at (carried forward by its state)
+        self._valid: tuple[float, float | None] = (-math.inf, None)
         self.s_meas: np.ndarray | None = None  # last pose measurement [x, y, gamma]
         self.u_rx: np.ndarray | None = None  # leader velocity received this step (after prediction)
         self.u_hat = np.zeros(2)  # leader velocity the law used
@@ -199,6 +202,8 @@ class Follower:
         self.command = u.copy()
         self.target = u.copy()  # what its screen shows as still to go is nothing: it holds u
         self._coast = (t, u.copy())
+        if self._headway is not None:
+            self._headway.reset(t + self.config.actuation_delay, float(u[0]))
 
     def diagnostics(self) -> dict[str, float | int | bool | None]:
         """Counters of the cross-checks, freshness rules and safety filter (for a diagnostics topic)."""
@@ -234,6 +239,8 @@ class Follower:
     def _clock_fault(self) -> np.ndarray:
         """The control clock is not usable: drop everything timed by it and brake."""
         self._newest, self._coast = None, None
+        if self._headway is not None:
+            self._headway.reset()
         self._last_seen = self._last_packet = -math.inf
         self._packets.reset()
         self._sources.reset()
@@ -289,13 +296,7 @@ class Follower:
                 lim = cfg.limits.velocity
                 self.u_hat = self._gate.step(np.clip(self._ekf.ekf.leader_velocity, -lim, lim))
         else:
-            self.u_hat = self._corroborated(self._gate.step(self.u_rx), seen)
-            v_lead = self._column.leader_speed(t, cfg.actuation_delay)
-            if v_lead is not None and self.u_hat[0] > 0:  # the leader's braking, relayed, caps the speed
-                self.u_hat = np.array([min(float(self.u_hat[0]), v_lead), self.u_hat[1]])
-            v_plan = self._plan.speed_cap(t + cfg.actuation_delay) if cfg.plans else None
-            if v_plan is not None and self.u_hat[0] > v_plan:  # so does its planned braking, when due
-                self.u_hat = np.array([v_plan, self.u_hat[1]])
+            self.u_hat = self._feed_forward(t, self._corroborated(self._gate.step(self.u_rx), seen))
         self.set_point = cfg.column.spaced(check_vector("s_bar", s_bar, 3), float(own[0]))
         self.target = self._target(t, self.set_point, seen)
         command = self._smoother.step(self.target) if cfg.smoother else self.target.copy()
@@ -304,6 +305,37 @@ class Follower:
             self._smoother.reset(command)
         self.command = command
         return self.command.copy()
+
+    def _feed_forward(self, t: float, u: np.ndarray) -> np.ndarray:
+        """The robot ahead's velocity ``u`` as the law takes it.
+
+        Capped by the leader's relayed or planned braking; with a time gap, through the
+        :class:`~oisac.control.column.Headway`.
+        """
+        cfg = self.config
+        due = t + cfg.actuation_delay
+        v_plan = self._plan.speed_cap(due) if cfg.plans else None
+        v = float(u[0])
+        if self._headway is None:
+            v_lead = self._column.leader_speed(t, cfg.actuation_delay)
+            for cap in (v_lead, v_plan):  # the leader's braking, relayed or planned, caps the speed
+                if cap is not None and v > 0:
+                    v = min(v, cap)
+            return np.array([v, u[1]])
+        # the leader's speed, relayed and planned, through one low-pass a hop (None for the
+        # first follower, whose robot ahead is the leader, and without relays)
+        planned = self._plan.planned_speed if cfg.plans else None
+        v_lead = self._column.leader_profile(t, cfg.actuation_delay, planned)
+        valid, rate = self._valid
+        if not math.isfinite(valid):  # no packet yet
+            valid, rate = due, None
+        if v_lead is None and v_plan is not None and v > v_plan:  # the leader's own plan
+            v, valid, rate = v_plan, due, float(self._accel[0])
+        self._headway.advance(valid, v, rate)
+        v = self._headway.output(due)
+        if v_lead is not None and v > 0:
+            v = min(v, v_lead)
+        return np.array([v, u[1]])
 
     def _take(self, t: float, got: Selected) -> None:
         """Use a frame's measurement at control time ``t``: its pose, and its packet if fresh."""
@@ -338,6 +370,10 @@ class Follower:
         if cfg.predict:
             lead = cfg.link_latency + (t - got.stamp) + cfg.actuation_delay
             u = _extrapolate(u, packet.accel, self._accel * lead)
+        if not cfg.predict or packet.accel[0] == 0:  # the speed the robot ahead held at its step
+            self._valid = (got.stamp - cfg.link_latency, None)
+        else:  # carried forward to when it is due, at the limit it changes at
+            self._valid = (t + cfg.actuation_delay, float(self._accel[0]))
         self.u_rx = u
 
     def _corroborated(self, u: np.ndarray, seen: np.ndarray | None) -> np.ndarray:

@@ -140,11 +140,17 @@ class PlanLink:
         The cap follows the leader's limit from its planned speed down to the plan's speed and
         ends a second after the leader has arrived (its own packets show the new speed by then).
         """
+        v = self.planned_speed(t)
+        if v is None and self._heard is not None and t >= self._heard.start:
+            self._heard = None
+        return v
+
+    def planned_speed(self, t: float) -> float | None:
+        """:meth:`speed_cap` at ``t`` (s) without forgetting a plan that has ended."""
         heard = self._heard
         if heard is None or t < heard.start:
             return None
         ramp = (heard.v_from - heard.plan.v) / self.leader_accel
         if t > heard.start + ramp + 1.0:
-            self._heard = None
             return None
         return max(heard.plan.v, heard.v_from - self.leader_accel * (t - heard.start))

@@ -94,6 +94,7 @@ def hop_gain(
     band: float = math.pi / CONTROL_DT,
     robot: RobotModel | None = None,
     k1: float = Gains().k1,
+    headway: bool = True,
 ) -> float:
     """Largest gain from one follower's spacing error to the next's, up to ``band`` rad/s.
 
@@ -109,6 +110,12 @@ def hop_gain(
     With no delay, lag or gap, ``H = 1``: a constant distance is at best neutrally string
     stable, and with any delay it amplifies slow errors.
 
+    With a time gap the follower takes the speed ahead through its
+    :class:`~oisac.control.column.Headway` (``headway``): the low-pass ``F = 1 / (1 + h s)``
+    run on the speed's own time line and carried over ``T_l`` as if the speed held, which
+    multiplies the first term's ``e^{-T_l s}`` by ``G = (1 - c) + c F`` with
+    ``c = e^{-T_l / h}``. Without it (``headway`` False) the speed ahead is taken as it comes.
+
     Args:
         time_gap: ``h``, s (:attr:`ColumnParams.time_gap`).
         link_delay: Seconds from the robot ahead's command to its use (publication, the
@@ -117,6 +124,8 @@ def hop_gain(
         band: Highest angular frequency, rad/s (default the 10 Hz control's Nyquist).
         robot: The base model (None: the realistic one).
         k1: The law's gain on ``eps_x``, 1/s.
+        headway: The follower low-passes the speed ahead (the design; False: the follower
+            before session 14, which took it as it came).
 
     Returns:
         ``max |H(j w)|`` over ``0 < w <= band``.
@@ -127,7 +136,11 @@ def hop_gain(
     plant = np.exp(-rob.dead_time * s) / (rob.follower_tau * s + 1.0)
     fed = k1 * np.exp(-pose_delay * s) * plant
     odometry = np.exp(-0.5 * CONTROL_DT * s)
-    h = (s * np.exp(-link_delay * s) + fed) / (s + fed + k1 * time_gap * s * plant * odometry)
+    ahead = s * np.exp(-link_delay * s)
+    if headway and time_gap > 0:
+        c = math.exp(-link_delay / time_gap)
+        ahead = ahead * ((1.0 - c) + c / (1.0 + time_gap * s))
+    h = (ahead + fed) / (s + fed + k1 * time_gap * s * plant * odometry)
     return float(np.abs(h).max())
 
 
