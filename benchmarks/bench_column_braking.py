@@ -7,9 +7,11 @@ Prints (and with ``--out`` writes) the README's braking table and every trial's 
 follower's braking distance (its shortfall below the set-point it holds, after the leader's
 braking), its peak formation error, the string ratios and the closest approach, from ground
 truth (``oisac.experiments.column.column_braking``). With ``--u-shape``: the U-shape column of
-3 robots, relaying, both spacings with and without the search for a lost robot ahead, and the
-frames the second follower loses in the arc. Not a timing: the trials are seeded and give the
-same numbers on any machine and with any number of workers.
+3 robots, relaying, both spacings with and without the search for a lost robot ahead, the
+frames the second follower loses in the arc, and the ratio of the two followers' errors at the
+set-point's step (the control step that first holds it: what no control can avoid). Not a
+timing: the trials are seeded and give the same numbers on any machine and with any number of
+workers.
 """
 
 from __future__ import annotations
@@ -59,6 +61,11 @@ def _u_trial(args: tuple[float, float, int]) -> dict[str, Any]:
     arc_start = case.scenario.segments[0].duration
     arc_end = arc_start + case.scenario.segments[1].duration
     arc = [f for f in logs[1].frames if arc_start <= f["t"] < arc_end]
+    at_step = []  # each follower's error at the set-point's step: what no control can avoid
+    for log in logs:
+        t, y_bar = log.column("t"), log.column("y_bar")
+        k = int(np.nonzero((t > arc_start - 0.5) & (y_bar > 0.1))[0][0])  # the first step after it
+        at_step.append(float(np.hypot(log.column("eps_x")[k], log.column("eps_y")[k])))
     return {
         "gap": gap,
         "search": search,
@@ -67,6 +74,7 @@ def _u_trial(args: tuple[float, float, int]) -> dict[str, Any]:
         "frames": len(arc),
         "peak": [r["peak_m"] for r in out["followers"]],
         "ratio": out["string_ratio_max"],
+        "floor": at_step[1] / at_step[0],
     }
 
 
@@ -74,21 +82,22 @@ def u_table(trials: list[dict[str, Any]]) -> str:
     """The U-shape's table (markdown): per spacing and search, the ranges over the seeds."""
     out = [
         "| spacing | search (s) | frames lost by follower 2 in the arc | peak error, follower 1 (m) "
-        "| peak error, follower 2 (m) | string ratio |",
-        "|---|---|---|---|---|---|",
+        "| peak error, follower 2 (m) | string ratio | the ratio at the step |",
+        "|---|---|---|---|---|---|---|",
     ]
     for gap, search in itertools.product(GAPS, (0.0, SEARCH_TIME)):
         rs = [r for r in trials if (r["gap"], r["search"]) == (gap, search)]
-        lost, p1, p2, ratio = (
+        lost, p1, p2, ratio, floor = (
             [r["lost"] for r in rs],
             [r["peak"][0] for r in rs],
             [r["peak"][1] for r in rs],
             [r["ratio"] for r in rs],
+            [r["floor"] for r in rs],
         )
         out.append(
             f"| {_spacing(gap)} | {search:g} | {min(lost)}-{max(lost)} of {rs[0]['frames']} "
             f"| {min(p1):.3f}-{max(p1):.3f} | {min(p2):.3f}-{max(p2):.3f} "
-            f"| {min(ratio):.2f}-{max(ratio):.2f} |"
+            f"| {min(ratio):.2f}-{max(ratio):.2f} | {min(floor):.2f}-{max(floor):.2f} |"
         )
     return "\n".join(out) + "\n"
 

@@ -97,6 +97,10 @@ def test_the_leader_profile_low_passes_the_relayed_speed_once_a_hop() -> None:
     assert later == pytest.approx(f.output(1.7, rate=-0.5), abs=2e-3)
     assert 0.0 < later < 0.3
     assert link.leader_profile(1.6, ahead=0.1, planned=lambda s: 0.0) < later  # a plan slows it more
+    start = ColumnLink(ColumnParams(relay_every=4, time_gap=H), link_latency=0.085, leader_accel=0.5)
+    start.heard(1.0, Packet(0.1, 0.0, seq=1, relay=Relay(0.1, 1, 0.0, 1)))
+    assert start.leader_profile(1.0) is None  # a leader speeding up caps nothing
+    assert start.leader_profile(1.5) is None  # (a follower may close its own gap faster)
     off = ColumnLink(ColumnParams(relay_every=4), link_latency=0.085, leader_accel=0.5)
     off.heard(1.0, Packet(0.3, 0.0, seq=1, relay=Relay(0.3, -1, 0.0, 1)))
     assert off.leader_profile(1.6) is None  # a constant distance: no profile

@@ -231,7 +231,9 @@ class ColumnLink:
         from the last one it goes on at its acceleration state's limit (not below zero), and
         under ``planned(s)``, the leader's planned speed at ``s`` (m/s; None: none). None
         without a young relay (the first follower, whose robot ahead is the leader; the
-        predecessor-only design).
+        predecessor-only design), and while the leader is not slower than the low-passed
+        speed (steady, or speeding up: a follower may rightly go faster than that to close
+        its own gap).
         """
         heard, h = self._relayed, self.params.time_gap
         if not self.params.relays or heard is None or h <= 0:
@@ -247,7 +249,13 @@ class ColumnLink:
         if self._profile is None or self._profile.stages != r.hops + 1:
             self._profile = Headway(h, r.hops + 1)
         self._profile.advance(had, r.v, abs(rate) or None)
-        return self._profile.output(t + ahead, rate, planned)
+        out = self._profile.output(t + ahead, rate, planned)
+        v_now = max(r.v + rate * (age + ahead), 0.0)
+        most = None if planned is None else planned(t + ahead)
+        v_now = v_now if most is None else min(v_now, most)
+        # a cap only while the leader is below its low-passed speed (slowing, or slowed): a
+        # follower may rightly go faster than that to close its own gap after a start
+        return out if v_now < out else None
 
 
 class Headway:

@@ -241,6 +241,7 @@ class Follower:
         self._newest, self._coast = None, None
         if self._headway is not None:
             self._headway.reset()
+        self._valid = (-math.inf, None)
         self._last_seen = self._last_packet = -math.inf
         self._packets.reset()
         self._sources.reset()
