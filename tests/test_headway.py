@@ -101,6 +101,8 @@ def test_the_leader_profile_low_passes_the_relayed_speed_once_a_hop() -> None:
     start.heard(1.0, Packet(0.1, 0.0, seq=1, relay=Relay(0.1, 1, 0.0, 1)))
     assert start.leader_profile(1.0) is None  # a leader speeding up caps nothing
     assert start.leader_profile(1.5) is None  # (a follower may close its own gap faster)
+    start.heard(1.6, Packet(0.3, 0.0, seq=2, relay=Relay(0.3, 0, 0.0, 1)))
+    assert start.leader_profile(1.7) is None  # nor a steady one: no lasting cap at a new cruise
     off = ColumnLink(ColumnParams(relay_every=4), link_latency=0.085, leader_accel=0.5)
     off.heard(1.0, Packet(0.3, 0.0, seq=1, relay=Relay(0.3, -1, 0.0, 1)))
     assert off.leader_profile(1.6) is None  # a constant distance: no profile

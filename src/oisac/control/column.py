@@ -11,7 +11,8 @@ nominal display delay of the screen it read it from (``link_latency``), and the 
 A follower uses the relayed speed one way only: it caps the velocity feed-forward the control
 law takes from the robot ahead. At a constant distance the cap is the leader's speed carried to
 now at its acceleration limit; with a time gap it is the leader's speed through one low-pass a
-hop (:class:`Headway`), the speed the follower would drive at its best. The leader's braking
+hop (:class:`Headway`), the speed the follower would drive at its best. Either caps only while
+the leader slows down. The leader's braking
 reaches every follower about a hop's control and actuation delay earlier than through the
 robots in between; a relayed value can slow a follower, never speed it up, so a relay that lies
 cannot push a follower into the robot ahead.
@@ -58,6 +59,9 @@ TIME_GAP_MAX = 2.0  # s, the largest accepted (2 s is a road convoy's; a robot c
 # limit takes 2 s to turn back towards the robot ahead; a third second sweeps back ~11 degrees
 SEARCH_TIME = 3.0
 SEARCH_TIME_MAX = 60.0  # s, the longest search accepted
+# m/s, within this of the leader's speed its low-passed speed no longer caps a follower: 2 cm of
+# spacing error at the law's k1 = 0.5/s, the correction a follower makes of its own
+PROFILE_SLACK = 0.01
 
 
 @dataclass(frozen=True)
@@ -129,21 +133,24 @@ class ColumnParams:
 class RelaySchedule(ShowSchedule):
     """When a follower's screen shows a relay instead of its own velocity.
 
-    A relay every ``every`` screen updates, and at once when the leader's acceleration state
-    changes; each on :data:`RELAY_REPEATS` updates in a row, so that the screen shows it even
-    when its queue keeps only the newest message (the render takes longer than an update
-    period). The simulator's world and the ROS screen node both schedule with it.
+    A relay every ``every`` screen updates, and at once when the leader starts or stops slowing
+    down; each on :data:`RELAY_REPEATS` updates in a row, so that the screen shows it even when
+    its queue keeps only the newest message (the render takes longer than an update period).
+    A leader starting off or reaching its cruise is not relayed at once: a relay only ever slows
+    a follower, and at once it would take the screen from the robot's own velocity just when that
+    changes too (the robot behind learnt of a restart one to three updates later). The
+    simulator's world and the ROS screen node both schedule with it.
 
     Args:
         every: Screen updates per relay (``ColumnParams.relay_every``, at least 2).
     """
 
     def __init__(self, every: int) -> None:
-        super().__init__(every, RELAY_REPEATS, initial=0)
+        super().__init__(every, RELAY_REPEATS, initial=False)
 
     def show(self, relay: Relay | None) -> bool:  # type: ignore[override]
         """One screen update, with what the follower could relay now: whether it shows ``relay``."""
-        return super().show(None if relay is None else relay.accel)
+        return super().show(None if relay is None else relay.accel < 0)
 
 
 @dataclass(frozen=True)
@@ -231,9 +238,9 @@ class ColumnLink:
         from the last one it goes on at its acceleration state's limit (not below zero), and
         under ``planned(s)``, the leader's planned speed at ``s`` (m/s; None: none). None
         without a young relay (the first follower, whose robot ahead is the leader; the
-        predecessor-only design), and while the leader is not slower than the low-passed
-        speed (steady, or speeding up: a follower may rightly go faster than that to close
-        its own gap).
+        predecessor-only design), and when the leader is not slowing down (steady, standing or
+        speeding up) and its low-passed speed is within :data:`PROFILE_SLACK` of its own: a
+        follower may rightly go faster than the leader to close its own gap.
         """
         heard, h = self._relayed, self.params.time_gap
         if not self.params.relays or heard is None or h <= 0:
@@ -250,12 +257,14 @@ class ColumnLink:
             self._profile = Headway(h, r.hops + 1)
         self._profile.advance(had, r.v, abs(rate) or None)
         out = self._profile.output(t + ahead, rate, planned)
-        v_now = max(r.v + rate * (age + ahead), 0.0)
+        # a cap only while the leader slows down, as relayed or planned, and until the low-passed
+        # speed has come down to the leader's: steady, standing or speeding up the leader caps
+        # nothing (at a start, or a new cruise, a follower may rightly go faster than the leader
+        # to close its own gap; a lasting cap would hold it back)
         most = None if planned is None else planned(t + ahead)
-        v_now = v_now if most is None else min(v_now, most)
-        # a cap only while the leader is below its low-passed speed (slowing, or slowed): a
-        # follower may rightly go faster than that to close its own gap after a start
-        return out if v_now < out else None
+        v_now = max(r.v + rate * (age + ahead), 0.0) if most is None else min(r.v, most)
+        slowing = r.accel < 0 or most is not None or out > v_now + PROFILE_SLACK
+        return out if slowing else None
 
 
 class Headway:
