@@ -9,6 +9,7 @@ import pytest
 
 from oisac.control.column import ColumnLink, ColumnParams, Headway
 from oisac.control.preview import PLAN_HORIZON
+from oisac.errors import InputError
 from oisac.experiments.column import column_braking, hop_gain
 from oisac.link.packet import Packet, Relay
 
@@ -18,6 +19,15 @@ H = 0.4
 def _ramp_response(t: float, h: float, v0: float, m: float) -> float:
     """One low-pass, steady at v0, then the input v0 + m t: its output at t."""
     return v0 + m * t - m * h + m * h * math.exp(-t / h)
+
+
+@pytest.mark.parametrize(("h", "n"), [(0.0, 1), (-0.4, 1), (math.nan, 1), (0.4, 0), (0.4, 1.5)])
+def test_a_bad_filter_is_a_one_line_error_naming_it(h: float, n: int) -> None:
+    with pytest.raises(InputError, match="Headway") as err:
+        Headway(h, n)
+    assert "\n" not in str(err.value)
+    with pytest.raises(InputError, match="before any speed"):
+        Headway(0.4).output(1.0)
 
 
 def test_one_stage_follows_a_step_and_a_ramp_as_the_closed_form_says() -> None:

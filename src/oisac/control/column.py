@@ -291,6 +291,10 @@ class Headway:
     STEP = 0.01  # s, the integration step (a fortieth of the default time gap)
 
     def __init__(self, time_gap: float, stages: int = 1) -> None:
+        if not (isinstance(time_gap, int | float) and math.isfinite(time_gap) and time_gap > 0):
+            raise InputError(f"Headway.time_gap must be a positive number of seconds, got {time_gap!r}")
+        if not isinstance(stages, int) or isinstance(stages, bool) or stages < 1:
+            raise InputError(f"Headway.stages must be an integer of at least 1, got {stages!r}")
         self.time_gap, self.stages = time_gap, stages
         self._at: float | None = None  # the time the filters have reached
         self._v = 0.0  # the input there
