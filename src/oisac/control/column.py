@@ -300,11 +300,6 @@ class Headway:
         self._v = 0.0  # the input there
         self._y = [0.0] * stages
 
-    @property
-    def started(self) -> bool:
-        """The filters hold a state (after :meth:`reset` with a time, or a first :meth:`advance`)."""
-        return self._at is not None
-
     def reset(self, at: float | None = None, v: float = 0.0) -> None:
         """Forget the past; with ``at``, start in a steady state at speed ``v`` (m/s) at ``at`` (s)."""
         self._at, self._v, self._y = at, v, [v] * self.stages
