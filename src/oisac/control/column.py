@@ -200,11 +200,17 @@ class ColumnLink:
         for heard in (self._relayed, self._own):
             if heard is None:
                 continue
-            r = heard.relay
-            age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+            r, age = heard.relay, self._age(heard, t)
             if age <= self.params.max_age:
                 return Relay(r.v, r.accel, age, r.hops + 1)
         return None
+
+    def _age(self, heard: _Heard, t: float) -> float:
+        """How old the leader's value ``heard`` is at ``t`` (s).
+
+        Its age when shown, the display's delay, and the time since its frame's exposure.
+        """
+        return heard.relay.age + self.link_latency + max(t - heard.stamp, 0.0)
 
     def leader_speed(self, t: float, ahead: float = 0.0) -> float | None:
         """The slowing leader's speed extrapolated to ``t + ahead`` (s), from relays; else None.
@@ -219,8 +225,7 @@ class ColumnLink:
         heard = self._relayed
         if not self.params.relays or heard is None:
             return None
-        r = heard.relay
-        age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+        r, age = heard.relay, self._age(heard, t)
         if age > self.params.max_age:
             return None
         if r.accel >= 0 or r.v <= 0:
@@ -246,8 +251,7 @@ class ColumnLink:
         if not self.params.relays or heard is None or h <= 0:
             self._profile = None
             return None
-        r = heard.relay
-        age = r.age + self.link_latency + max(t - heard.stamp, 0.0)
+        r, age = heard.relay, self._age(heard, t)
         if age > self.params.max_age:
             self._profile = None
             return None
