@@ -277,7 +277,11 @@ class LeaderTrack:
         The prediction carries the last accepted pose at the claimed velocity (``claimed``) or at
         the velocity sensing observed; its error grows with the speed error over the time
         since, and the gate never gets wider than the leader could have driven (``v_max``
-        times the time since) plus the pose errors.
+        times the time since) plus the pose errors. That drift is how far the leader can have
+        got from the prediction, not a standard deviation: a screen farther from it than the
+        drift plus the pose errors at the gate's bound is refused (infinite NIS), however the
+        NIS, which divides by the drift, scores it (after a second out of view, the drift
+        alone would let a screen 0.8 m off pass a gate of 4 sigma).
         """
         if not self._obs:
             return 0.0
@@ -290,6 +294,9 @@ class LeaderTrack:
         rate = prm.sigma_omega + prm.accel[1] * prm.lag
         heading = math.hypot(prm.sigma_heading * math.sqrt(2), rate * dt)
         sigma = np.array([pos[0], pos[1], heading])
+        noise = float(np.hypot(*np.hypot(prm.pose_sigma(last.rel)[:2], prm.pose_sigma(rel)[:2])))
+        if float(np.hypot(*(pose_o[:2] - pred[:2]))) > drift + math.sqrt(prm.gate_nis) * noise:
+            return math.inf
         return self._nis(pose_o - pred, float(pred[2]), sigma)
 
     def motion_nis(self) -> float | None:

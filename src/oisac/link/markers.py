@@ -25,7 +25,15 @@ from oisac.link.refine import sample
 from oisac.link.results import MarkerCandidate
 from oisac.link.scratch import Scratch
 
-__all__ = ["MarkerCandidate", "find_candidates", "find_screen", "screen_indices", "stripe_score"]
+__all__ = [
+    "MarkerCandidate",
+    "find_candidates",
+    "find_screen",
+    "screen_edges",
+    "screen_indices",
+    "short_edges",
+    "stripe_score",
+]
 
 _FEW_NESTS = 32  # up to this many nested contours, nests are walked one by one
 
@@ -394,6 +402,22 @@ def screen_indices(
 ) -> np.ndarray:
     """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
+    As :func:`screen_edges`, without the short edges.
+    """
+    return screen_edges(gray, cands, layout, previous, params, counters, rotation)[0]
+
+
+def screen_edges(
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    previous: np.ndarray | None = None,
+    params: DetectorParams = DEFAULT_PARAMS,
+    counters: dict[str, int] | None = None,
+    rotation: int = 0,
+) -> tuple[np.ndarray, set[tuple[int, int]]]:
+    """Quadruples of candidates with the stripe pattern of the screen's four edges, and the short edges.
+
     Args:
         gray: (H, W) uint8 full image.
         cands: Candidates from :func:`find_candidates`.
@@ -406,11 +430,38 @@ def screen_indices(
             nearest the same moving point are kept.
 
     Returns:
-        (M, 4) indices into ``cands`` of ``A, B, C, D``, best first (nearest ``previous``,
-        else largest), distinct.
+        ``(quads, shorts)``: (M, 4) indices into ``cands`` of ``A, B, C, D``, best first
+        (nearest ``previous``, else largest), distinct; and the index pairs of ``cands``
+        that are short edges.
     """
     kinds = pair_kinds(gray, cands, layout, params)
     shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
+    return _assemble(gray, cands, layout, kinds, shorts, previous, params, counters, rotation), shorts
+
+
+def short_edges(
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    params: DetectorParams = DEFAULT_PARAMS,
+) -> set[tuple[int, int]]:
+    """Index pairs of ``cands`` whose centre-to-centre profile shows a short edge."""
+    kinds = pair_kinds(gray, cands, layout, params)
+    return {p for p, k in kinds.items() if k == layout.stripes_short}
+
+
+def _assemble(
+    gray: np.ndarray,
+    cands: list[MarkerCandidate],
+    layout: ScreenLayout,
+    kinds: dict[tuple[int, int], int],
+    shorts: set[tuple[int, int]],
+    previous: np.ndarray | None,
+    params: DetectorParams,
+    counters: dict[str, int] | None,
+    rotation: int,
+) -> np.ndarray:
+    """The screens of the edges ``kinds`` (see :func:`screen_edges`), best first."""
     centres = np.array([c.centre for c in cands]).reshape(-1, 2)
     sizes = np.array([c.size for c in cands])
     work: dict[str, int] = counters if counters is not None else {}

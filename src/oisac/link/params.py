@@ -183,6 +183,31 @@ class DetectorParams:
     """Least fraction of stripe and quiet-zone neighbours in the layout's brightness order."""
     stripe_contrast: float = 15.0
     """Least white-black spread of the stripe samples, grey levels."""
+    max_completions: int = 2
+    """When the whole image's passes found no screen of four markers: short edges an image
+    (largest first, pass by pass) whose other edge's markers are looked for
+    (:mod:`~oisac.link.completion`; a marker seen obliquely or under glare whose centre
+    merged with its ring gives no nest). 0 turns it off. Default mode only."""
+    completion_search: float = 3.0
+    """Completion: modules either way around a predicted marker that its pattern is looked
+    for in (the edge's own corners put the other edge a module or two off)."""
+    completion_sampling: int = 4
+    """Completion: samples a module of the panel grid the image is resampled onto."""
+    completion_ratios: tuple[float, ...] = tuple(round(0.6 * 1.07**k, 3) for k in range(15))
+    """Completion: sizes of the other edge's markers over the edge's that are tried, each a
+    turn of the panel about the edge (0.82 is a 15.6-inch panel seen at 60 degrees from 1 m
+    with the near edge found; above 1, the far edge was found)."""
+    completion_match: float = 0.35
+    """Completion: least normalised correlation of the image with a marker's pattern."""
+    completion_fit: float = 1.0
+    """Completion: how far, in modules (at the scale found), the other edge's two markers may
+    be from where the edge's length at that scale puts them."""
+    completion_stripe_score: float = 0.75
+    """Completion: ``min_stripe_score`` of a completed screen (its pattern-found markers are
+    good to a pixel or so, which puts a few stripe samples on an edge); the edge it grew from
+    passed the template test, and its packet must still pass the check."""
+    completion_reach: float = 0.5
+    """Completion: a candidate this many marker sizes from a marker found is that marker."""
     min_copy_agreement: float = 0.75
     """Fraction of cells alike in the copies from which a screen ranks as consistent."""
     failed_memory: int = 8
@@ -303,6 +328,28 @@ class DetectorParams:
             raise InputError(f"DetectorParams.level_window must be an odd integer >= 3, got {w!r}")
         if not 0.0 < self.level_floor <= 1.0:
             raise InputError(f"DetectorParams.level_floor must be in (0, 1], got {self.level_floor!r}")
+        m = self.max_completions
+        if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+            raise InputError(f"DetectorParams.max_completions must be a non-negative integer, got {m!r}")
+        for name in ("completion_reach", "completion_search", "completion_fit"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"DetectorParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.completion_ratios or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in self.completion_ratios
+        ):
+            raise InputError(
+                f"DetectorParams.completion_ratios must be positive numbers, got {self.completion_ratios!r}"
+            )
+        cs = self.completion_sampling
+        if isinstance(cs, bool) or not isinstance(cs, int) or cs < 2:
+            raise InputError(f"DetectorParams.completion_sampling must be an integer >= 2, got {cs!r}")
+        score = self.completion_stripe_score
+        if not 0.0 <= score <= 1.0:
+            raise InputError(f"DetectorParams.completion_stripe_score must be in [0, 1], got {score!r}")
+        if not -1.0 <= self.completion_match <= 1.0:
+            raise InputError(
+                f"DetectorParams.completion_match must be in [-1, 1], got {self.completion_match!r}"
+            )
         age = self.blend_max_age
         if isinstance(age, bool) or not isinstance(age, int) or age < 0:
             raise InputError(f"DetectorParams.blend_max_age must be a non-negative integer, got {age!r}")

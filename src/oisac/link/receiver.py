@@ -19,21 +19,28 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
-import cv2
 import numpy as np
 
 from oisac.core.camera import CameraIntrinsics
 from oisac.errors import InputError
 from oisac.link.assembly import marker_ids, nearest_quad
 from oisac.link.auth import FreshnessVerifier, LinkKey
+from oisac.link.completion import complete_passes
 from oisac.link.copies import CopyDecoder
 from oisac.link.decoding import MatrixDecoder
+from oisac.link.found import Found, ImageSearch, PassFinds
 from oisac.link.images import GrayFrame
 from oisac.link.layout import ScreenLayout
 from oisac.link.low_turns import LowContrastTurns
-from oisac.link.markers import MarkerCandidate, find_candidates, focus_point, screen_indices, stripe_score
+from oisac.link.markers import (
+    MarkerCandidate,
+    find_candidates,
+    focus_point,
+    screen_edges,
+    stripe_score,
+)
 from oisac.link.memory import FailedScreens
 from oisac.link.packet import Mode, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
@@ -41,9 +48,9 @@ from oisac.link.ranking import ScreenRanker
 from oisac.link.refine import diagonal_centres, ring_sides
 from oisac.link.results import RxResult, RxStatus, Sighting
 from oisac.link.rings import settle_rings
-from oisac.link.scoring import homographies
 from oisac.link.scratch import Scratch
-from oisac.link.windows import clutter_window, ring_window, search_window
+from oisac.link.screen_maps import ScreenMaps
+from oisac.link.windows import clutter_window, cold_passes, ring_window, search_window, window_passes
 
 __all__ = ["MAX_KEYED_DECODES", "MAX_KEYED_SCREENS", "Receiver", "RxResult", "RxStatus", "Sighting"]
 
@@ -53,37 +60,6 @@ MAX_KEYED_SCREENS = DEFAULT_PARAMS.max_screens
 #: 2 counters at the MAC check) per image: the per-image forgery bound is this many times one's.
 MAX_KEYED_DECODES = DEFAULT_PARAMS.max_keyed_decodes
 _RANK_SUBS = [0, 2, 4, 6, 8]  # of a cell's 3 x 3 sub-samples: the corners and the centre
-
-
-@dataclass(frozen=True)
-class _Found:
-    """A screen found in an image: centres, screen-to-image homography, ring fits, size.
-
-    ``low``: found by a low-contrast pass, whose weaker checks let more look-alikes through:
-    such a screen is reported (and followed) only if its packet decodes.
-    """
-
-    points: np.ndarray
-    homography: np.ndarray
-    rings: np.ndarray | None
-    size: float
-    tracked: bool
-    low: bool = False
-
-
-@dataclass
-class _Image:
-    """Book-keeping of one image's search: what was decoded, what is left, how much work."""
-
-    budget: list[int]  # copy decodings left (one-element list, decremented by the copies)
-    budget_start: int
-    counters: dict[str, int]
-    tried: list[np.ndarray] = field(default_factory=list)  # points of the screens decoded
-    audit: bool = False  # keyed and tracking: search the whole image too
-    full: bool = False  # the whole image was searched
-    decoded: bool = False  # a packet was accepted
-    found: list[tuple[_Found, RxResult, int | None]] = field(default_factory=list)
-    cells: dict[int, np.ndarray | None] = field(default_factory=dict)  # decoded screens' cells
 
 
 class Receiver:
@@ -126,8 +102,9 @@ class Receiver:
         self.limits = limits or VelocityLimits()
         self.intrinsics = intrinsics
         _ = self.layout.stripe_samples, self.layout.marker_centres_px  # (kept: not in the first image)
+        self._maps = ScreenMaps(self.layout, intrinsics)
         self._copies = CopyDecoder(self.layout, self.limits, self.verifier, self.params)
-        self._matrix = MatrixDecoder(self.layout, self.mode, self._copies, self.limits, self._warp())
+        self._matrix = MatrixDecoder(self.layout, self.mode, self._copies, self.limits, self._maps.warp)
         # for ranking screens, each cell's centre and four corners of its inner half
         rank_samples = self._matrix.sample_screen.reshape(-1, 9, 2)[:, _RANK_SUBS].reshape(-1, 2)
         score_data = self.mode is Mode.DEFAULT and not self.layout.stripes_long
@@ -135,11 +112,19 @@ class Receiver:
         # the low-contrast passes check the edges and stripes of their screens against their
         # own least contrast
         low = replace(p, template_contrast=p.low_contrast_edge, stripe_contrast=p.low_contrast_edge)
+        # completed screens (:mod:`~oisac.link.completion`) are stripe-checked at their own score
+        self._completing = {q: replace(q, min_stripe_score=q.completion_stripe_score) for q in (p, low)}
         self._rankers = {
             q: ScreenRanker(
-                self.layout, q, rank_samples, len(_RANK_SUBS), self._homographies, self._warp(), score_data
+                self.layout,
+                q,
+                rank_samples,
+                len(_RANK_SUBS),
+                self._maps.homographies,
+                self._maps.warp,
+                score_data,
             )
-            for q in (p, low)
+            for q in (p, low, *self._completing.values())
         }
         self._low_params = low
         # only the default mode's check is strong enough for the screens they add
@@ -159,11 +144,6 @@ class Receiver:
         """Forget the tracked screen (next frame is searched in the whole image)."""
         self._last = self._rings = None
         self._track_fails = 0
-
-    def _warp(self) -> Callable[[np.ndarray], np.ndarray] | None:
-        if self.intrinsics is not None and self.intrinsics.has_distortion:
-            return self.intrinsics.distort_points
-        return None
 
     def receive(self, image: object) -> RxResult:
         """Find the screens in ``image`` and decode their packets.
@@ -193,7 +173,7 @@ class Receiver:
         keyed = self.verifier is not None
         budget = self.params.max_keyed_decodes if keyed else self.params.max_decodes
         tracking = self._rings is not None or self._last is not None
-        state = _Image(
+        state = ImageSearch(
             [budget], budget, {}, audit=keyed and tracking and self._since_full + 1 >= self.params.audit_every
         )
         self._frame += 1
@@ -213,7 +193,7 @@ class Receiver:
         timings["total"] = time.perf_counter() - t0
         return result
 
-    def _search_image(self, frame: GrayFrame, timings: dict[str, float], state: _Image) -> None:
+    def _search_image(self, frame: GrayFrame, timings: dict[str, float], state: ImageSearch) -> None:
         """Decode the screens of the image, most likely first, until a stop rule holds."""
         p = self.params
         for found, gray in self._screens(frame, timings, state):
@@ -238,7 +218,7 @@ class Receiver:
             if len(state.tried) >= p.max_screens or state.budget[0] <= 0:
                 break
 
-    def _conclude(self, state: _Image, timings: dict[str, float]) -> RxResult:
+    def _conclude(self, state: ImageSearch, timings: dict[str, float]) -> RxResult:
         """The primary result from the screens decoded, and the tracking state it leaves."""
         if not state.found:
             self._last = self._rings = None
@@ -246,7 +226,7 @@ class Receiver:
         good = [(n, f) for n, f in enumerate(state.found) if f[1].packet is not None]
         if good:
             # the newest counter; ties: the tracked one, else the first found
-            def rank(item: tuple[int, tuple[_Found, RxResult, int | None]]) -> tuple[int, int, int]:
+            def rank(item: tuple[int, tuple[Found, RxResult, int | None]]) -> tuple[int, int, int]:
                 n, (found, _, counter) = item
                 return (-1 if counter is None else counter, int(found.tracked), -n)
 
@@ -279,8 +259,8 @@ class Receiver:
         return replace(result, timings=timings, sightings=sightings, counters=state.counters)
 
     def _screens(
-        self, frame: GrayFrame, timings: dict[str, float], state: _Image
-    ) -> Iterator[tuple[_Found, np.ndarray]]:
+        self, frame: GrayFrame, timings: dict[str, float], state: ImageSearch
+    ) -> Iterator[tuple[Found, np.ndarray]]:
         """Screens in the image, most likely first: last frame's, then near it, then anywhere.
 
         Each comes with the grey image it was found in: while last frame's rings are re-fitted
@@ -322,32 +302,25 @@ class Receiver:
         state.full = True
         for found in self._search(gray, None, timings, state, more):
             yield found, gray
+        for found in self._completed(gray, timings, state):
+            yield found, gray
 
     def _search(
         self,
         gray: np.ndarray,
         window: tuple[int, int, int, int] | None,
         timings: dict[str, float],
-        state: _Image,
+        state: ImageSearch,
         more: Callable[[], bool],
-    ) -> Iterator[_Found]:
+    ) -> Iterator[Found]:
         """Screens in the tracking window, or in the whole image if None, while ``more()``."""
         p, modules = self.params, self.layout.marker_modules
         if window is None:
             x0, y0, roi = 0, 0, gray
-            # a window several markers wide suits near screens; far ones need a small one,
-            # or their one-module rings blur into the mean and vanish
-            width = gray.shape[1]
-            passes = [
-                (max(p.min_block_near, (width // p.block_fraction_near) | 1), False),
-                (max(p.min_block_far, (width // p.block_fraction_far) | 1), False),
-            ]
             degraded, scratch = self._cluttered, self._scratch
-            if degraded:  # degraded mode: one pass per image, in turn, in a window
-                passes = [passes[self._frame % 2]]
-            elif self._low_passes:  # then, if nothing decoded, low-contrast passes in turn
-                due = self._low_turns.due(self._frame)
-                passes += [(max(p.min_block_far, (width // f) | 1), True) for f in due]
+            # (in degraded mode one pass in a window; else, if nothing decodes, low-contrast ones)
+            due = self._low_turns.due(self._frame) if self._low_passes and not degraded else None
+            passes = cold_passes(gray.shape[1], p, degraded, self._frame, due)
             self._cluttered = False
         else:  # (a tracking window changes size every image: its work images are not kept)
             degraded, scratch = False, None
@@ -355,8 +328,7 @@ class Receiver:
             roi = gray[y0:y1, x0:x1]
             if min(roi.shape[:2]) < p.min_window_px:
                 return
-            block = max(p.min_block_far, int(p.track_block * self._last_size) | 1)
-            passes = [(block, False), (block, True)] if self._low_passes else [(block, False)]
+            passes = window_passes(self._last_size, p, self._low_passes)
         standard = sum(not low for _, low in passes)
         seen_clutter = False
         for n, (block, low) in enumerate(passes):
@@ -400,12 +372,12 @@ class Receiver:
         gray: np.ndarray,
         cands: list[MarkerCandidate],
         tracking: bool,
-        state: _Image,
+        state: ImageSearch,
         rotation: int,
         cluttered: bool,
         p: DetectorParams,
         low: bool,
-    ) -> Iterator[_Found]:
+    ) -> Iterator[Found]:
         """Candidate quadruples whose stripes all check out, refined to sub-pixel, best first.
 
         Screens at the points in ``state.tried`` (already decoded in this image) are skipped;
@@ -413,14 +385,59 @@ class Receiver:
         (the receiver's parameters, or the low-contrast passes' version of them); ``low`` marks
         the screens of a low-contrast pass.
         """
+        shorts = None
         if len(cands) < 4:
-            return
-        if tracking and self._last is not None:
+            quads = np.zeros((0, 4), dtype=np.intp)
+        elif tracking and self._last is not None:
             near = nearest_quad(cands, self._last, self._last_size, p)
             index = {id(c): n for n, c in enumerate(cands)}
             quads = np.array([[index[id(c)] for c in near]] if near is not None else [], dtype=np.intp)
         else:
-            quads = screen_indices(gray, cands, self.layout, self._last, p, state.counters, rotation)
+            quads, shorts = screen_edges(gray, cands, self.layout, self._last, p, state.counters, rotation)
+        if not tracking and not cluttered and len(cands) >= 2:
+            state.passes.append(PassFinds(cands, shorts, p, rotation, low))
+        yield from self._ordered(gray, cands, quads, tracking, state, rotation, cluttered, p, low)
+
+    def _completed(self, gray: np.ndarray, timings: dict[str, float], state: ImageSearch) -> Iterator[Found]:
+        """Screens of the whole image's passes completed from a short edge, once no other was found.
+
+        Default mode only (its check rejects a wrong completion), not in clutter, while no
+        screen decoded, within ``max_screens`` and the budget. Where a marker found by its
+        pattern has rings too faint to fit, the points are the candidates' and the pattern's.
+        """
+        p = self.params
+        if state.tried or not self._low_passes or self._cluttered or p.max_completions == 0:
+            return
+
+        def more() -> bool:
+            return not state.decoded and len(state.tried) < p.max_screens and state.budget[0] > 0
+
+        m = self._maps
+        passes = complete_passes(gray, state.passes, self.layout, p, state.counters, more, m.unwarp, m.warp)
+        t = time.perf_counter()
+        for finds, cands, quads in passes:
+            timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
+            q = self._completing[finds.params]
+            yield from self._ordered(gray, cands, quads, False, state, finds.rotation, False, q, finds.low)
+            t = time.perf_counter()
+
+    def _ordered(
+        self,
+        gray: np.ndarray,
+        cands: list[MarkerCandidate],
+        quads: np.ndarray,
+        tracking: bool,
+        state: ImageSearch,
+        rotation: int,
+        cluttered: bool,
+        p: DetectorParams,
+        low: bool,
+    ) -> Iterator[Found]:
+        """The screens ``quads`` of ``cands`` in :class:`~oisac.link.ranking.ScreenRanker`'s order.
+
+        Each is refined to sub-pixel when all four of its candidates have corners and their
+        rings settle.
+        """
         if len(quads) == 0:
             return
         centres = np.array([c.centre for c in cands])
@@ -438,29 +455,18 @@ class Receiver:
             if all(c.quad is not None for c in quad):
                 outer = np.array([c.quad for c in quad])
                 state.counters["refines"] = state.counters.get("refines", 0) + 1
-                rings = self._refine(gray, outer, p.first_fit_range)
+                rings = settle_rings(gray, outer, self.layout.marker_modules, p.first_fit_range)
                 if rings is not None:
                     points = diagonal_centres(rings)
-            yield _Found(points, self._homography(points), rings, float(sizes[n]), tracking, low)
+            yield Found(points, self._maps.homography(points), rings, float(sizes[n]), tracking, low)
 
-    def _homographies(self, points: np.ndarray) -> np.ndarray:
-        """(M, 3, 3) homographies of (M, 4, 2) marker centres (see :meth:`_homography`)."""
-        ideal = points
-        if self.intrinsics is not None:
-            ideal = self.intrinsics.undistort_points(points.reshape(-1, 2)).reshape(points.shape)
-        return homographies(self.layout.marker_centres_px, ideal)
-
-    def _refine(self, gray: np.ndarray, quads: np.ndarray, s_range: tuple[float, float]) -> np.ndarray | None:
-        """Settled ring centre lines of the four markers (see :func:`~oisac.link.rings.settle_rings`)."""
-        return settle_rings(gray, quads, self.layout.marker_modules, s_range)
-
-    def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> _Found | None:
+    def _follow(self, gray: np.ndarray, timings: dict[str, float]) -> Found | None:
         """Re-fit last frame's rings in place: no contours at all while the screen is steady."""
         if self._rings is None:
             return None
         t = time.perf_counter()
         try:
-            rings = self._refine(gray, self._rings, self.params.follow_fit_range)
+            rings = settle_rings(gray, self._rings, self.layout.marker_modules, self.params.follow_fit_range)
             if rings is None:
                 return None
             # the markers must keep their shape; a jump or a collapse means we lost them
@@ -470,21 +476,15 @@ class Receiver:
             ):
                 return None
             points = diagonal_centres(rings)
-            h = self._homography(points)
-            if stripe_score(gray, h, self.layout, self._warp(), self.params) < self.params.min_stripe_score:
+            h = self._maps.homography(points)
+            if (
+                stripe_score(gray, h, self.layout, self._maps.warp, self.params)
+                < self.params.min_stripe_score
+            ):
                 return None
-            return _Found(points, h, rings, self._last_size, tracked=True)
+            return Found(points, h, rings, self._last_size, tracked=True)
         finally:
             timings["follow"] = time.perf_counter() - t
-
-    def _homography(self, points: np.ndarray) -> np.ndarray:
-        """Screen pixels -> ideal (undistorted) image pixels, from the four marker centres."""
-        ideal = points if self.intrinsics is None else self.intrinsics.undistort_points(points)
-        return np.asarray(
-            cv2.getPerspectiveTransform(
-                self.layout.marker_centres_px.astype(np.float32), ideal.astype(np.float32)
-            )
-        )
 
     def _decode(
         self,

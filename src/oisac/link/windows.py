@@ -1,4 +1,4 @@
-"""The windows a tracking receiver searches first: around last frame's rings, and its points."""
+"""Where and how a receiver searches: the windows around last frame's rings and points, the passes."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 from oisac.link.params import DetectorParams
 from oisac.link.refine import ring_sides
 
-__all__ = ["clutter_window", "ring_window", "search_window"]
+__all__ = ["clutter_window", "cold_passes", "ring_window", "search_window", "window_passes"]
 
 
 def ring_window(rings: np.ndarray, marker_modules: int, p: DetectorParams) -> tuple[int, int, int, int]:
@@ -68,3 +68,40 @@ def clutter_window(shape: tuple[int, ...], focus: np.ndarray, p: DetectorParams)
     x0 = min(max(int(round(float(focus[0]) - w / 2)), 0), width - w)
     y0 = min(max(int(round(float(focus[1]) - h / 2)), 0), height - h)
     return x0, y0, x0 + w, y0 + h
+
+
+def cold_passes(
+    width: int, p: DetectorParams, degraded: bool, frame: int, low_due: tuple[int, ...] | None
+) -> list[tuple[int, bool]]:
+    """The threshold windows ``(block, low_contrast)`` of a whole-image search, in order.
+
+    A window several markers wide suits near screens; far ones need a small one, or their
+    one-module rings blur into the mean and vanish.
+
+    Args:
+        width: The image's width, pixels.
+        p: ``min_block_near``, ``block_fraction_near``, ``min_block_far`` and
+            ``block_fraction_far`` are used.
+        degraded: Degraded mode (last image was cluttered): one pass an image, in turn.
+        frame: The image's number (which pass, in degraded mode).
+        low_due: The low-contrast passes' width fractions due this image, or None for none.
+    """
+    passes = [
+        (max(p.min_block_near, (width // p.block_fraction_near) | 1), False),
+        (max(p.min_block_far, (width // p.block_fraction_far) | 1), False),
+    ]
+    if degraded:
+        return [passes[frame % 2]]
+    if low_due:
+        passes += [(max(p.min_block_far, (width // f) | 1), True) for f in low_due]
+    return passes
+
+
+def window_passes(last_size: float, p: DetectorParams, low: bool) -> list[tuple[int, bool]]:
+    """The threshold windows ``(block, low_contrast)`` of a tracking-window search, in order.
+
+    One window sized on last frame's markers (``track_block``, at least ``min_block_far``),
+    then the same at low contrast if ``low``.
+    """
+    block = max(p.min_block_far, int(p.track_block * last_size) | 1)
+    return [(block, False), (block, True)] if low else [(block, False)]
