@@ -82,6 +82,7 @@ def locate_marker(
     sampling: int,
     reach: float,
     warp: Points | None = None,
+    floor: float = -1.0,
 ) -> tuple[np.ndarray, float]:
     """Where near ``centre`` a marker's pattern matches the image best, and how well.
 
@@ -94,6 +95,8 @@ def locate_marker(
         sampling: Samples a module of the grid the image is resampled onto.
         reach: Modules searched either way.
         warp: Ideal to raw image pixels, or None.
+        floor: Below this correlation of the whole pattern, the inner one is not computed
+            (the score is then the whole pattern's).
 
     Returns:
         ``(shift, score)``: the offset from ``centre`` at which the pattern matches best,
@@ -129,9 +132,12 @@ def locate_marker(
     )
     # the pattern inside the outer ring must be there too: a white square in a dark frame
     # matches the whole pattern at about 0.7
+    shift = (peak / s - reach) * module
+    if score < floor:
+        return shift, float(score)
     a, b = (_BORDER + 1) * s, (_BORDER + modules - 1) * s
     inner = _ncc(region[v + a : v + b, u + a : u + b], template[a:b, a:b])
-    return (peak / s - reach) * module, min(float(score), inner)
+    return shift, min(float(score), inner)
 
 
 def _ncc(image: np.ndarray, template: np.ndarray) -> float:
@@ -194,12 +200,13 @@ def _other_edge(
     centres = layout.marker_centres_px
     best: tuple[float, np.ndarray, np.ndarray] | None = None
     modules, s, reach = layout.marker_modules, params.completion_sampling, params.completion_search
+    floor = params.completion_match
     for ratio in params.completion_ratios:
         h = turned(affine, layout, edge, ratio)
-        sp, cp = locate_marker(gray, h, centres[pair[0]], module, modules, s, reach, warp)
+        sp, cp = locate_marker(gray, h, centres[pair[0]], module, modules, s, reach, warp, floor)
         if cp < params.completion_match:
             continue  # (most turns of a side with no screen end here, at half the cost)
-        sq, cq = locate_marker(gray, h, centres[pair[1]], module, modules, s, reach, warp)
+        sq, cq = locate_marker(gray, h, centres[pair[1]], module, modules, s, reach, warp, floor)
         if cq < params.completion_match or np.hypot(*((sp - sq) / module)) > params.completion_fit:
             continue
         if best is None or min(cp, cq) > best[0]:
