@@ -160,8 +160,13 @@ def test_an_image_with_no_screen_costs_one_low_contrast_pass():
 
 def test_a_dim_screen_that_needs_the_large_window_is_found_on_its_turn():
     # near and blurred: only the large window's low-contrast pass finds it, on the second image
+    # (without completing a screen from one edge: with it, the first image decodes already)
     shot = _shot(0.4, 30.0, 15.0, 45.0, 3.0, 0)
-    rx = Receiver()
+    completed = Receiver().receive(shot.image)
+    assert completed.packet is not None and np.array_equal(_bits(completed.packet), _bits(PACKET))
+    assert completed.counters["completed_edges"] >= 1
+    assert completed.points is not None and np.abs(completed.points - shot.points).max() < MAX_POINT_ERROR_PX
+    rx = Receiver(params=DetectorParams(max_completions=0))
     first = rx.receive(shot.image)
     assert first.packet is None and first.counters["low_passes"] == 1
     second = rx.receive(shot.image)

@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator
 import cv2
 import numpy as np
 
+from oisac.link.assembly import marker_ids
 from oisac.link.found import PassFinds
 from oisac.link.layout import ScreenLayout
 from oisac.link.markers import short_edges
@@ -258,8 +259,9 @@ def complete_screens(
         cands: Candidates of one pass (:func:`~oisac.link.markers.find_candidates`).
         shorts: Index pairs of ``cands`` that are short edges.
         layout: Screen layout.
-        params: ``max_completions`` (edges completed an image, largest first: the count
-            is kept in ``counters``), ``completion_match``
+        params: ``max_completions`` (edges completed an image, those that share no marker
+            with another first, then the largest: the count is kept in ``counters``),
+            ``duplicate_tolerance`` (candidates of one marker), ``completion_match``
             (least correlation of a marker found), ``completion_reach`` (a candidate within
             this many marker sizes of it is it), ``track_size_ratio`` (and of a similar
             size), and those of :func:`locate_marker`.
@@ -281,7 +283,14 @@ def complete_screens(
         return out, np.zeros((0, 4), dtype=np.intp)
     sizes = np.array([c.size for c in cands])
     centres = np.array([c.centre for c in cands]).reshape(-1, 2)
-    edges = sorted(shorts, key=lambda e: (-(sizes[e[0]] + sizes[e[1]]), e))
+    # edges that share no marker with another first (a marker in two edges is a corner of a
+    # look-alike, or between two screens), then the largest
+    ids = marker_ids(centres, sizes, params.duplicate_tolerance)
+    uses = np.bincount(np.array([ids[k] for e in shorts for k in e], dtype=np.intp), minlength=len(cands))
+    edges = sorted(
+        shorts,
+        key=lambda e: (bool(uses[ids[e[0]]] > 1 or uses[ids[e[1]]] > 1), -(sizes[e[0]] + sizes[e[1]]), e),
+    )
     screen = _layout_corners(layout)
     lo, hi = params.track_size_ratio
     for i, j in edges:
