@@ -30,7 +30,10 @@ class Found:
 
 @dataclass(frozen=True)
 class PassFinds:
-    """One whole-image pass's candidates and short edges, kept for completing screens."""
+    """One pass of the search: its candidates, short edges and settings.
+
+    The whole image's passes are kept in :class:`ImageSearch` for completing screens.
+    """
 
     cands: list[MarkerCandidate]
     shorts: set[tuple[int, int]] | None  # None: not computed (fewer than four candidates)

@@ -30,7 +30,6 @@ __all__ = [
     "find_candidates",
     "find_screen",
     "screen_edges",
-    "screen_indices",
     "short_edges",
     "stripe_score",
 ]
@@ -385,26 +384,10 @@ def find_screen(
 ) -> list[tuple[MarkerCandidate, ...]]:
     """Quadruples of candidates with the stripe pattern of the screen's four edges.
 
-    As :func:`screen_indices`, with the candidates themselves ``(A, B, C, D)``.
+    As :func:`screen_edges`, with the candidates themselves ``(A, B, C, D)``.
     """
-    quads = screen_indices(gray, cands, layout, previous, params, counters, rotation)
+    quads = screen_edges(gray, cands, layout, previous, params, counters, rotation)[0]
     return [tuple(cands[n] for n in q) for q in quads.tolist()]
-
-
-def screen_indices(
-    gray: np.ndarray,
-    cands: list[MarkerCandidate],
-    layout: ScreenLayout,
-    previous: np.ndarray | None = None,
-    params: DetectorParams = DEFAULT_PARAMS,
-    counters: dict[str, int] | None = None,
-    rotation: int = 0,
-) -> np.ndarray:
-    """Quadruples of candidates with the stripe pattern of the screen's four edges.
-
-    As :func:`screen_edges`, without the short edges.
-    """
-    return screen_edges(gray, cands, layout, previous, params, counters, rotation)[0]
 
 
 def screen_edges(

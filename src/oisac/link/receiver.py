@@ -394,9 +394,10 @@ class Receiver:
             quads = np.array([[index[id(c)] for c in near]] if near is not None else [], dtype=np.intp)
         else:
             quads, shorts = screen_edges(gray, cands, self.layout, self._last, p, state.counters, rotation)
+        finds = PassFinds(cands, shorts, p, rotation, low)
         if not tracking and not cluttered and len(cands) >= 2:
-            state.passes.append(PassFinds(cands, shorts, p, rotation, low))
-        yield from self._ordered(gray, cands, quads, tracking, state, rotation, cluttered, p, low)
+            state.passes.append(finds)
+        yield from self._ordered(gray, finds, quads, tracking, state, cluttered)
 
     def _completed(self, gray: np.ndarray, timings: dict[str, float], state: ImageSearch) -> Iterator[Found]:
         """Screens of the whole image's passes completed from a short edge, once no other was found.
@@ -417,27 +418,25 @@ class Receiver:
         t = time.perf_counter()
         for finds, cands, quads in passes:
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
-            q = self._completing[finds.params]
-            yield from self._ordered(gray, cands, quads, False, state, finds.rotation, False, q, finds.low)
+            completed = replace(finds, cands=cands, params=self._completing[finds.params])
+            yield from self._ordered(gray, completed, quads, False, state, False)
             t = time.perf_counter()
 
     def _ordered(
         self,
         gray: np.ndarray,
-        cands: list[MarkerCandidate],
+        finds: PassFinds,
         quads: np.ndarray,
         tracking: bool,
         state: ImageSearch,
-        rotation: int,
         cluttered: bool,
-        p: DetectorParams,
-        low: bool,
     ) -> Iterator[Found]:
-        """The screens ``quads`` of ``cands`` in :class:`~oisac.link.ranking.ScreenRanker`'s order.
+        """The screens ``quads`` of a pass's candidates in :class:`~oisac.link.ranking.ScreenRanker`'s order.
 
         Each is refined to sub-pixel when all four of its candidates have corners and their
-        rings settle.
+        rings settle. The pass's parameters give the contrasts and the ranker.
         """
+        cands, p, rotation, low = finds.cands, finds.params, finds.rotation, finds.low
         if len(quads) == 0:
             return
         centres = np.array([c.centre for c in cands])
