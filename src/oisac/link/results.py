@@ -53,7 +53,9 @@ class RxResult:
             (screens decoded), ``copy_decodes`` (decodings of copies), ``low_passes``
             (low-contrast passes), ``audit`` (1 if the whole image was audited while
             tracking), ``cluttered`` (1 if a pass was over the candidate cap),
-            ``clutter_window`` (1 if degraded mode searched only a window of the image).
+            ``clutter_window`` (1 if degraded mode searched only a window of the image),
+            ``completed_edges`` and ``completions`` (short edges whose other side was looked
+            for, and the sides looked at: :mod:`~oisac.link.completion`).
     """
 
     status: RxStatus
