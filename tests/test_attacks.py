@@ -4,6 +4,7 @@ Every run goes through rendered camera images, the real receiver and the real fo
 verdicts come from ground truth (:func:`oisac.experiments.attacks.judge`).
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -46,6 +47,16 @@ def test_a_relay_cannot_take_over_while_the_leader_is_lost(delay):
 @pytest.mark.parametrize("hidden", [0.0, 1.0])
 def test_a_pasted_matrix_cannot_take_over(hidden):
     _never_taken_in(_judged(at.paste_while_tracking(hidden)))
+
+
+def test_a_pasted_matrix_nearer_the_axis_cannot_take_over_while_the_leader_is_lost():
+    # 0.15 m nearer the camera's axis than the case above, the receiver finds the pasted
+    # screen while the leader is out of view; 0.9 s on, the pose gate's NIS had grown wide
+    # enough to take it, 0.77 m from where the leader could be (three steps, 0.09 m towards
+    # it, 2.0 s to recover): the gate now refuses what the leader cannot have reached
+    attack = at.paste_while_tracking(1.0)
+    adversary = dataclasses.replace(attack.adversary, pose=(1.6, 0.4, 0.0))
+    _never_taken_in(_judged(dataclasses.replace(attack, adversary=adversary)))
 
 
 def test_a_pasted_matrix_from_a_fresh_start_is_never_followed():

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from oisac.link.assembly import marker_ids
-from oisac.link.found import PassFinds
+from oisac.link.found import ImageSearch, PassFinds
 from oisac.link.layout import ScreenLayout
 from oisac.link.markers import short_edges
 from oisac.link.params import DetectorParams
@@ -336,27 +336,27 @@ def complete_screens(
 
 def complete_passes(
     gray: np.ndarray,
-    passes: list[PassFinds],
+    state: ImageSearch,
     layout: ScreenLayout,
     params: DetectorParams,
-    counters: dict[str, int],
-    more: Callable[[], bool],
     unwarp: Points | None = None,
     warp: Points | None = None,
 ) -> Iterator[tuple[PassFinds, list[MarkerCandidate], np.ndarray]]:
-    """Each pass's completed screens (:func:`complete_screens`), while ``more()``.
+    """The completed screens (:func:`complete_screens`) of an image's passes not yet completed.
 
-    An edge that several passes found is completed once, and at most ``max_completions``
-    edges in all (the count is kept in ``counters``).
+    While nothing decoded, within ``max_screens`` screens and the copy decodings left. An edge
+    that several passes found is completed once, and at most ``max_completions`` edges in all
+    (the count is kept in the image's counters).
     """
-    done: set[tuple[float, ...]] = set()
-    for finds in passes:
-        if not more():
+    todo, state.completed = state.passes[state.completed :], len(state.passes)
+    for finds in todo:
+        if state.decoded or len(state.tried) >= params.max_screens or state.budget[0] <= 0:
             return
         shorts = finds.shorts
         if shorts is None:
             shorts = short_edges(gray, finds.cands, layout, finds.params)
+        counters = state.counters
         cands, quads = complete_screens(
-            gray, finds.cands, shorts, layout, params, counters, unwarp, warp, done
+            gray, finds.cands, shorts, layout, params, counters, unwarp, warp, state.done
         )
         yield finds, cands, quads

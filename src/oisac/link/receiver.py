@@ -396,6 +396,9 @@ class Receiver:
             quads, shorts = screen_edges(gray, cands, self.layout, self._last, p, state.counters, rotation)
         finds = PassFinds(cands, shorts, p, rotation, low)
         if not tracking and not cluttered and len(cands) >= 2:
+            # (completed only after the whole image: a screen of four markers anywhere in
+            # view goes first, and a screen completed in the tracking window would keep a
+            # leader back in view from being searched for)
             state.passes.append(finds)
         yield from self._ordered(gray, finds, quads, tracking, state, cluttered)
 
@@ -409,12 +412,7 @@ class Receiver:
         p = self.params
         if state.tried or not self._low_passes or self._cluttered or p.max_completions == 0:
             return
-
-        def more() -> bool:
-            return not state.decoded and len(state.tried) < p.max_screens and state.budget[0] > 0
-
-        m = self._maps
-        passes = complete_passes(gray, state.passes, self.layout, p, state.counters, more, m.unwarp, m.warp)
+        passes = complete_passes(gray, state, self.layout, p, self._maps.unwarp, self._maps.warp)
         t = time.perf_counter()
         for finds, cands, quads in passes:
             timings["match"] = timings.get("match", 0.0) + time.perf_counter() - t
