@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -114,8 +114,9 @@ def run_frames(
     layout: ScreenLayout | None = None,
     torn: bool = True,
     exposure: str = "camera",
+    on_image: Callable[[np.ndarray], None] | None = None,
 ) -> tuple[LinkPoint, list[FrameRecord]]:
-    """:func:`run_wild_point` with every frame's record."""
+    """:func:`run_wild_point` with every frame's record; ``on_image`` is given every image taken."""
     if exposure not in EXPOSURES:
         raise InputError(f"exposure must be one of {', '.join(EXPOSURES)}, got {exposure!r}")
     control = ExposureControl() if exposure == "screen" else None
@@ -145,6 +146,8 @@ def run_frames(
         screen = renderer.render(packet)
         pose = _jitter(rng, pose, distance_m, camera)
         shot = camera.capture((old_screen, screen) if torn else (screen,), pose, cond)
+        if on_image is not None:
+            on_image(shot.image)
         result = receiver.receive(shot.image)
         if control is not None:
             used = reported_exposure(shot)
