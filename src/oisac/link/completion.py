@@ -131,11 +131,11 @@ def locate_marker(
     peak = np.array(
         [u + _vertex(match[v, max(u - 1, 0) : u + 2]), v + _vertex(match[max(v - 1, 0) : v + 2, u])]
     )
-    # the pattern inside the outer ring must be there too: a white square in a dark frame
-    # matches the whole pattern at about 0.7
     shift = (peak / s - reach) * module
     if score < floor:
         return shift, float(score)
+    # the pattern inside the outer ring must be there too: a white square in a dark frame
+    # matches the whole pattern at about 0.7
     a, b = (_BORDER + 1) * s, (_BORDER + modules - 1) * s
     inner = _ncc(region[v + a : v + b, u + a : u + b], template[a:b, a:b])
     return shift, min(float(score), inner)
@@ -274,7 +274,7 @@ def complete_screens(
 
     Returns:
         ``(candidates, quads)``: ``cands`` followed by the markers found, and (M, 4) indices
-        into it of each completed screen's A, B, C, D, largest edge first.
+        into it of each completed screen's A, B, C, D, in the order of the edges.
     """
     out = list(cands)
     rows: list[tuple[int, int, int, int]] = []
