@@ -290,12 +290,13 @@ class LeaderTrack:
         dt = max(t - last.t, 0.0)
         pred, drift = self._integrate(last.pose, last.t, t) if claimed else self._seen_motion(t)
         drift = min(drift, prm.v_max * dt)
-        pos = np.hypot(prm.pose_sigma(last.rel)[:2], prm.pose_sigma(rel)[:2]) + drift
+        noise = np.hypot(prm.pose_sigma(last.rel)[:2], prm.pose_sigma(rel)[:2])
+        pos = noise + drift
         rate = prm.sigma_omega + prm.accel[1] * prm.lag
         heading = math.hypot(prm.sigma_heading * math.sqrt(2), rate * dt)
         sigma = np.array([pos[0], pos[1], heading])
-        noise = float(np.hypot(*np.hypot(prm.pose_sigma(last.rel)[:2], prm.pose_sigma(rel)[:2])))
-        if float(np.hypot(*(pose_o[:2] - pred[:2]))) > drift + math.sqrt(prm.gate_nis) * noise:
+        reach = drift + math.sqrt(prm.gate_nis) * float(np.hypot(*noise))
+        if float(np.hypot(*(pose_o[:2] - pred[:2]))) > reach:
             return math.inf
         return self._nis(pose_o - pred, float(pred[2]), sigma)
 

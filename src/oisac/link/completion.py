@@ -342,14 +342,14 @@ def complete_passes(
     unwarp: Points | None = None,
     warp: Points | None = None,
 ) -> Iterator[tuple[PassFinds, list[MarkerCandidate], np.ndarray]]:
-    """The completed screens (:func:`complete_screens`) of an image's passes not yet completed.
+    """The completed screens (:func:`complete_screens`) of an image's whole-image passes.
 
     While nothing decoded, within ``max_screens`` screens and the copy decodings left. An edge
     that several passes found is completed once, and at most ``max_completions`` edges in all
     (the count is kept in the image's counters).
     """
-    todo, state.completed = state.passes[state.completed :], len(state.passes)
-    for finds in todo:
+    done: set[tuple[float, ...]] = set()
+    for finds in state.passes:
         if state.decoded or len(state.tried) >= params.max_screens or state.budget[0] <= 0:
             return
         shorts = finds.shorts
@@ -357,6 +357,6 @@ def complete_passes(
             shorts = short_edges(gray, finds.cands, layout, finds.params)
         counters = state.counters
         cands, quads = complete_screens(
-            gray, finds.cands, shorts, layout, params, counters, unwarp, warp, state.done
+            gray, finds.cands, shorts, layout, params, counters, unwarp, warp, done
         )
         yield finds, cands, quads

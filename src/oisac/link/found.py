@@ -56,5 +56,3 @@ class ImageSearch:
     found: list[tuple[Found, RxResult, int | None]] = field(default_factory=list)
     cells: dict[int, np.ndarray | None] = field(default_factory=dict)  # decoded screens' cells
     passes: list[PassFinds] = field(default_factory=list)  # whole-image passes, for completion
-    completed: int = 0  # how many of them were completed
-    done: set[tuple[float, ...]] = field(default_factory=set)  # the edges completed

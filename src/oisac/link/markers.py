@@ -418,7 +418,7 @@ def screen_edges(
         that are short edges.
     """
     kinds = pair_kinds(gray, cands, layout, params)
-    shorts = {p for p, k in kinds.items() if k == layout.stripes_short}
+    shorts = _shorts(kinds, layout)
     return _assemble(gray, cands, layout, kinds, shorts, previous, params, counters, rotation), shorts
 
 
@@ -429,7 +429,11 @@ def short_edges(
     params: DetectorParams = DEFAULT_PARAMS,
 ) -> set[tuple[int, int]]:
     """Index pairs of ``cands`` whose centre-to-centre profile shows a short edge."""
-    kinds = pair_kinds(gray, cands, layout, params)
+    return _shorts(pair_kinds(gray, cands, layout, params), layout)
+
+
+def _shorts(kinds: dict[tuple[int, int], int], layout: ScreenLayout) -> set[tuple[int, int]]:
+    """The pairs of ``kinds`` (:func:`~oisac.link.edges.pair_kinds`) that are short edges."""
     return {p for p, k in kinds.items() if k == layout.stripes_short}
 
 

@@ -26,7 +26,6 @@ class ScreenMaps:
 
     def __init__(self, layout: ScreenLayout, intrinsics: CameraIntrinsics | None) -> None:
         self.layout = layout
-        self.intrinsics = intrinsics
         distorted = intrinsics is not None and intrinsics.has_distortion
         #: Ideal to raw image pixels (the lens distortion), None without any.
         self.warp: Points | None = intrinsics.distort_points if distorted and intrinsics else None
