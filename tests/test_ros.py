@@ -425,8 +425,10 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     from oisac.cli.tools import ros_environment
 
     short = tmp_path / "column.toml"
-    short.write_text(  # 9 s at 0.1 m/s, then a stop its planner shows 1.7 s ahead
-        'name = "column"\nduration = 10.0\ns0 = [0.9, 0.0, 0.0]\nplan_horizon = 1.7\n\n'
+    # 9 s at 0.1 m/s, then a stop its planner shows 2.5 s ahead (the most the wire's age holds:
+    # on a loaded machine a shorter window has passed before robot 2 decodes a relayed plan)
+    short.write_text(
+        'name = "column"\nduration = 10.0\ns0 = [0.9, 0.0, 0.0]\nplan_horizon = 2.5\n\n'
         "[[segment]]\nduration = 9.0\nv = 0.1\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n\n"
         "[[segment]]\nduration = 1.0\nv = 0.0\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
         encoding="utf-8",
@@ -454,7 +456,7 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
         assert time.monotonic() < deadline, "the column's master never came up"
         time.sleep(0.5)
     # the leader's planned stop, passed down the column: listened for from the start (it is
-    # published only in the 1.7 s before the stop)
+    # published only in the 2.5 s before the stop)
     plan_echo = {
         robot: subprocess.Popen(
             ["rostopic", "echo", "-n", "1", f"/{robot}/follower/plan"],
@@ -487,7 +489,12 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
         text = proc.communicate(timeout=180)[0]
         plans = {}
         for robot, echo in plan_echo.items():
-            out = echo.communicate(timeout=30)[0]
+            try:
+                out = echo.communicate(timeout=30)[0]
+            except subprocess.TimeoutExpired:  # the launch has ended: no plan is coming now
+                echo.kill()
+                out = echo.communicate()[0]
+            assert "data: [" in out, (robot, "relayed no plan", text[-3000:])
             data = out.split("data: [")[1].split("]")[0]
             plans[robot] = [float(x) for x in data.split(",")]
     finally:
@@ -500,7 +507,7 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     assert hops["robot2"][2] > hops["robot1"][2] > 0.0
     assert abs(hops["robot2"][0] - 0.1) < 0.01  # the leader's 0.1 m/s
     for robot, (v, lead) in plans.items():  # the stop to come, within the planner's horizon
-        assert abs(v) < 1e-3 and 0.0 < lead <= 1.7, (robot, plans)
+        assert abs(v) < 1e-3 and 0.0 < lead <= 2.5, (robot, plans)
     assert "the scenario ended at 10 s" in text, text[-3000:]
     status = [line for line in text.splitlines() if "sim_pair: t " in line]
     assert status, text[-3000:]
