@@ -4,7 +4,8 @@ Like :mod:`oisac.experiments.link_bench`, but every frame is captured by
 :class:`~oisac.sim.wild.WildCamera` in randomised wild conditions: real photographs and bright
 rooms, bezels, TN and IPS angular response, reflections, auto-exposure, a Bayer sensor, wide
 blur and noise, and, with ``torn``, frames that catch the screen's content change (two screen
-frames, a fresh random packet on each). One stateful receiver decodes the frames in order, as a
+frames, a fresh random packet on each; their sequence numbers count up, as a leader's screen
+counts them). One stateful receiver decodes the frames in order, as a
 video of clips: every 20 frames a new room, panel and bezel (a cut), and within a clip the
 leader stays near one random off-centre place with sub-millimetre jitter.
 
@@ -88,12 +89,21 @@ def is_wrong(sent: Sequence[Packet], got: Packet, mode: Mode, limits: VelocityLi
     return True
 
 
-def _packet(rng: np.random.Generator, mode: Mode, limits: VelocityLimits) -> Packet:
-    return Packet(
-        v=float(rng.uniform(-limits.v_max, limits.v_max)),
-        omega=float(rng.uniform(-limits.omega_max, limits.omega_max)),
-        seq=int(rng.integers(SEQ_MODULUS)) if mode is Mode.DEFAULT else None,
-    )
+def _packet(
+    rng: np.random.Generator, mode: Mode, limits: VelocityLimits, after: Packet | None = None
+) -> Packet:
+    """A random velocity, in default mode with the sequence number after ``after``'s.
+
+    A leader's screen counts its packets (the first number here is random). The number is drawn
+    every time, so that every frame's conditions stay those drawn before the numbers counted.
+    """
+    v = float(rng.uniform(-limits.v_max, limits.v_max))
+    omega = float(rng.uniform(-limits.omega_max, limits.omega_max))
+    if mode is not Mode.DEFAULT:
+        return Packet(v=v, omega=omega, seq=None)
+    drawn = int(rng.integers(SEQ_MODULUS))
+    seq = drawn if after is None or after.seq is None else (after.seq + 1) % SEQ_MODULUS
+    return Packet(v=v, omega=omega, seq=seq)
 
 
 def _jitter(rng: np.random.Generator, pose: WildPose, distance_m: float, camera: WildCamera) -> WildPose:
@@ -142,7 +152,7 @@ def run_frames(
             cond = replace(cond, tear_at=None)
         if control is not None:
             cond = exposed(cond, control.request())
-        packet = _packet(rng, link_mode, limits)
+        packet = _packet(rng, link_mode, limits, after=old_packet)
         screen = renderer.render(packet)
         pose = _jitter(rng, pose, distance_m, camera)
         shot = camera.capture((old_screen, screen) if torn else (screen,), pose, cond)

@@ -55,6 +55,7 @@ __all__ = [
     "PAPER_CODED_BITS",
     "PAPER_VALUE_BITS",
     "decode_default",
+    "decode_default_word",
     "decode_paper",
     "encode_default",
     "encode_paper",
@@ -176,6 +177,20 @@ def decode_default(
 ) -> Packet:
     """Decode 96 coded bits; on failure retry with the least confident bytes erased.
 
+    As :func:`decode_default_word`, without the corrected word.
+    """
+    return decode_default_word(bits, byte_confidence, limits, verifier, layout_mask)[0]
+
+
+def decode_default_word(
+    bits: np.ndarray,
+    byte_confidence: np.ndarray | None,
+    limits: VelocityLimits,
+    verifier: FreshnessVerifier | None = None,
+    layout_mask: bytes | None = None,
+) -> tuple[Packet, np.ndarray]:
+    """Decode 96 coded bits and give the codeword the decoder corrected them to.
+
     Args:
         bits: (96,) array of 0/1.
         byte_confidence: (12,) confidence per coded byte (higher is surer), or None.
@@ -187,7 +202,8 @@ def decode_default(
             layout: a packet sent with another layout's mask fails the check.
 
     Returns:
-        The decoded packet.
+        The decoded packet, and the (96,) uint8 bits of the codeword it was sent as (``bits``
+        with the errors Reed-Solomon corrected: what the screen showed).
 
     Raises:
         DecodeError: Reed-Solomon failed, the check does not match, the packet is not
@@ -201,9 +217,11 @@ def decode_default(
     reason = "reed-solomon decoding failed"
     for erasures in attempts:
         try:
-            info = bytes(_RS.decode(coded, erase_pos=erasures or None)[0])
+            info_array, word, _ = _RS.decode(coded, erase_pos=erasures or None)
         except reedsolo.ReedSolomonError:
             continue
+        info = bytes(info_array)
+        shown = np.unpackbits(np.frombuffer(bytes(word), dtype=np.uint8))
         payload, check = info[:_PAYLOAD_BYTES], _masked(info[_PAYLOAD_BYTES:], layout_mask)
         authenticated = bool(payload[0] & 0b00100000)  # the auth flag after the 2 version bits
         if verifier is None:
@@ -213,7 +231,7 @@ def decode_default(
             if crc24(payload) != int.from_bytes(check, "big"):
                 reason = "crc mismatch"
                 continue
-            return _parse(payload, limits)
+            return _parse(payload, limits), shown
         if not authenticated:
             reason = "unauthenticated packet (a key is configured)"
             continue
@@ -223,7 +241,7 @@ def decode_default(
         except DecodeError as err:
             reason = str(err)
             continue
-        return packet
+        return packet, shown
     raise DecodeError(reason)
 
 

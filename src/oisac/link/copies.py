@@ -3,9 +3,13 @@
 An untorn frame shows the same packet in every copy, and their average has the better signal.
 A rolling-shutter frame torn across a display refresh shows one packet above the tear and the
 next below it, so a copy that lies wholly on one side decodes alone. A frame exposed across
-the change blends the two packets over the whole matrix; knowing the last packet's cells, the
-next one can still be read (:func:`~oisac.link.modulation.unmix`). A word mixed from two packets
-fails the Reed-Solomon decoder or the check, so a mix is never accepted.
+the change blends the two packets over the whole matrix (close to the camera, where the panel
+spans few of the readout's rows, every row is blended); knowing the last packet's cells, the
+next one can still be read (:func:`~oisac.link.modulation.unmix`, on cells placed between their
+neighbourhood's black and white). A blend that decodes as one packet is read once more against
+that packet, for the other: the newer of the two is the result, and the packet the next blend is
+read against. A word mixed from two packets fails the Reed-Solomon decoder or the check, so a
+mix is never accepted.
 
 A glossy panel mirrors the room's lamps, and under the reflection a black cell can read brighter
 than a white one elsewhere. When no other read decodes, the cells are read once more against
@@ -22,16 +26,22 @@ import numpy as np
 
 from oisac.errors import DecodeError
 from oisac.link.auth import FreshnessVerifier
-from oisac.link.codec import decode_default
+from oisac.link.codec import decode_default_word
 from oisac.link.layout import ScreenLayout
-from oisac.link.modulation import CellModem, level, unmix
-from oisac.link.packet import Packet, VelocityLimits
+from oisac.link.modulation import CellModem, level, span_level, unmix
+from oisac.link.packet import SEQ_MODULUS, Packet, VelocityLimits
 from oisac.link.params import DEFAULT_PARAMS, DetectorParams
 
 __all__ = ["CopyDecoder"]
 
 MIN_CELL_CONTRAST = 10.0  # least white-black spread of the data cells, grey levels
 MIN_UNMIXED_SPREAD = 0.5  # least spread of re-read blended cells, in class spreads
+# An image that decoded is re-read for a second packet only if this fraction of its cells lies
+# over BLEND_GAP (of its neighbourhood's black-white span) from the decoded packet's levels. A
+# second packet differs from the first in half the cells of the copies it shows, and re-reads
+# only where its weight splits a class by 0.2 of the span (modulation's _UNMIX_SPLIT).
+BLEND_CELLS = 0.125
+BLEND_GAP = 0.1
 
 
 class CopyDecoder:
@@ -41,8 +51,8 @@ class CopyDecoder:
         layout: Screen layout (``cells_x``, ``cells_y`` per copy, ``copies``).
         limits: Velocity range of the quantiser.
         verifier: With a key: the freshness verifier every decoding goes through.
-        params: ``level_window`` and ``level_floor`` (reads against each cell's neighbourhood)
-            and ``blend_max_age`` are used.
+        params: ``level_window`` and ``level_floor`` (reads against each cell's neighbourhood),
+            ``blend_window`` and ``blend_max_age`` are used.
     """
 
     def __init__(
@@ -91,23 +101,83 @@ class CopyDecoder:
             timings["demodulate"] = timings.get("demodulate", 0.0) + time.perf_counter() - t
             if plain:  # grey levels; a re-read's spread is in class spreads
                 best_contrast = max(best_contrast, contrast)
-            # a copy that reads as an earlier attempt did tells nothing new
-            if contrast < least or any(np.array_equal(bits, b) for b in seen) or budget[0] <= 0:
+            got, reason = self._try(bits, confidence, contrast, least, seen, timings, budget, reason)
+            if got is None:
                 continue
-            seen.append(bits)
-            budget[0] -= 1
-            t = time.perf_counter()
-            try:
-                packet = decode_default(bits, confidence, self.limits, self.verifier, self._mask)
-            except DecodeError as err:
-                reason = str(err)
-                continue
-            finally:
-                timings["decode"] = timings.get("decode", 0.0) + time.perf_counter() - t
-            self._older = np.tile(self.modem.pattern(bits).ravel() > 0, self.layout.copies)
-            self._since = 0
+            packet, cells = got
+            if plain:  # a blend read as one of its packets: the other, if newer, instead
+                newer = self._newer(cell_means, packet, cells, seen, timings, budget)
+                packet, cells = newer or got
+            self._older, self._since = cells, 0
             return packet, contrast, ""
         return None, best_contrast, reason
+
+    def _try(
+        self,
+        bits: np.ndarray,
+        confidence: np.ndarray,
+        contrast: float,
+        least: float,
+        seen: list[np.ndarray],
+        timings: dict[str, float],
+        budget: list[int],
+        reason: str,
+    ) -> tuple[tuple[Packet, np.ndarray] | None, str]:
+        """One decoding of demodulated bits, within the budget: the packet and its cells, or why not.
+
+        Bits with a spread under ``least``, or that read as an earlier attempt did (they tell
+        nothing new), are not decoded; ``reason`` is then given back unchanged.
+        """
+        if contrast < least or any(np.array_equal(bits, b) for b in seen) or budget[0] <= 0:
+            return None, reason
+        seen.append(bits)
+        budget[0] -= 1
+        t = time.perf_counter()
+        try:
+            packet, word = decode_default_word(bits, confidence, self.limits, self.verifier, self._mask)
+        except DecodeError as err:
+            return None, str(err)
+        finally:
+            timings["decode"] = timings.get("decode", 0.0) + time.perf_counter() - t
+        # the cells as shown: the corrected word's, not the read's
+        return (packet, np.tile(self.modem.pattern(word).ravel() > 0, self.layout.copies)), ""
+
+    def _newer(
+        self,
+        cell_means: np.ndarray,
+        packet: Packet,
+        cells: np.ndarray,
+        seen: list[np.ndarray],
+        timings: dict[str, float],
+        budget: list[int],
+    ) -> tuple[Packet, np.ndarray] | None:
+        """The other packet of a blend that decoded as ``packet`` (its ``cells``), if it is newer.
+
+        The copies averaged, then each alone; a read whose cells fall on ``packet``'s own (a copy
+        of it in a torn frame) is not decoded. An image of one screen frame, whose cells lie at
+        their own packet's levels, is not re-read at all.
+        """
+        lay = self.layout
+        levelled = span_level(cell_means, lay.rows_total, lay.cells_x, self.params.blend_window)
+        if np.mean(np.abs(levelled - cells) > BLEND_GAP) < BLEND_CELLS:
+            return None
+        own = cells[: self.modem.n_bits]
+        for means in self._reads(unmix(levelled, cells, self._bands).reshape(lay.copies, -1)):
+            if budget[0] <= 0:
+                return None
+            if np.array_equal(means > 0, own):
+                continue
+            bits, confidence, contrast = self.modem.demodulate(means)
+            got, _ = self._try(bits, confidence, contrast, MIN_UNMIXED_SPREAD, seen, timings, budget, "")
+            if got is not None and _is_newer(got[0], packet):
+                return got
+        return None
+
+    def _unmixed(self, cell_means: np.ndarray, older: np.ndarray) -> np.ndarray:
+        """The cells re-read as the newer frame of a blend with ``older``, one row per copy."""
+        lay = self.layout
+        z = span_level(cell_means, lay.rows_total, lay.cells_x, self.params.blend_window)
+        return unmix(z, older, self._bands).reshape(lay.copies, -1)
 
     @property
     def last_cells(self) -> np.ndarray | None:
@@ -136,7 +206,7 @@ class CopyDecoder:
         copies = cell_means.reshape(self.layout.copies, -1)
         yield from ((means, MIN_CELL_CONTRAST, True) for means in self._reads(copies))
         if self._older is not None and self._since <= self.params.blend_max_age and budget[0] > 0:
-            z = unmix(cell_means, self._older, self._bands).reshape(self.layout.copies, -1)
+            z = self._unmixed(cell_means, self._older)
             yield from ((means, MIN_UNMIXED_SPREAD, False) for means in self._reads(z))
         if budget[0] > 0:
             p, lay = self.params, self.layout
@@ -150,3 +220,10 @@ class CopyDecoder:
         if len(copies) > 1:
             yield copies.mean(axis=0)
         yield from copies
+
+
+def _is_newer(packet: Packet, than: Packet) -> bool:
+    """Whether ``packet``'s sequence number follows ``than``'s (within half the modulus)."""
+    if packet.seq is None or than.seq is None:
+        return False
+    return 0 < (packet.seq - than.seq) % SEQ_MODULUS < SEQ_MODULUS // 2

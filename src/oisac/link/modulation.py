@@ -12,12 +12,13 @@ the receiver takes the 2-D FFT of the rectified matrix and reads the signs back.
 from __future__ import annotations
 
 import bisect
+from functools import lru_cache
 
 import numpy as np
 
 from oisac.errors import InputError
 
-__all__ = ["CellModem", "FftModem", "level", "unmix"]
+__all__ = ["CellModem", "FftModem", "level", "span_level", "unmix"]
 
 
 def _pn9(n: int) -> np.ndarray:
@@ -120,32 +121,104 @@ def unmix(samples: np.ndarray, older: np.ndarray, band: np.ndarray) -> np.ndarra
     Args:
         samples: (N,) mean intensity of each cell.
         older: (N,) the older frame's cells (True for white), e.g. the last decoded packet's.
-        band: (N,) band index of each cell (cells of a band share their blend weight).
+        band: (N,) band index of each cell, a non-negative integer (cells of a band share their
+            blend weight).
 
     Returns:
         (N,) signed distance of each cell from its class's threshold, in units of the class's
         spread (positive where B is white; 0 where a class has no spread).
     """
     s = np.asarray(samples, dtype=np.float64).ravel()
-    # about a quarter of the cells are black (white) in both frames: the full levels
-    lo, hi = (float(v) for v in np.percentile(s, [5, 95]))
+    # about a quarter of the cells are black (white) in both frames: the full levels, the 5th
+    # and 95th percentiles (interpolated between the nearest ranks)
+    lo, hi = (float(v) for v in np.interp([0.05, 0.95], np.linspace(0.0, 1.0, s.size), np.sort(s)))
     span = max(hi - lo, 1e-9)
-    out = np.zeros(s.size)
-    for b in np.unique(band).tolist():
-        for a in (False, True):
-            idx = np.flatnonzero((band == b) & (older == a))
-            if idx.size == 0:
-                continue
-            v = s[idx]
-            thr, spread, _ = _two_means(v)
-            if spread < _UNMIX_SPLIT * span:
-                # one cluster only: B is the same in all these cells; it is A's own level
-                # (full white for A = 1, full black for A = 0) if B equals A, else blended
-                same = (hi - v.mean() if a else v.mean() - lo) < _UNMIX_SPLIT * span
-                out[idx] = 1.0 if same == a else -1.0
-            else:
-                out[idx] = (v - thr) / spread
-    return out
+    # one class per band and older value: what a threshold of its own splits
+    a = np.asarray(older, dtype=bool).ravel()
+    group = np.asarray(band, dtype=np.int64).ravel() * 2 + a
+    thr, spread, mean = _grouped_two_means(s, group)
+    one = spread[group] < _UNMIX_SPLIT * span
+    # one cluster only: B is the same in all these cells; it is A's own level (full white for
+    # A = 1, full black for A = 0) if B equals A, else blended
+    m = mean[group]
+    same = np.where(a, hi - m, m - lo) < _UNMIX_SPLIT * span
+    clustered = np.where(same == a, 1.0, -1.0)
+    split = (s - thr[group]) / np.where(one, 1.0, spread[group])
+    return np.asarray(np.where(one, clustered, split), dtype=np.float64)
+
+
+def _grouped_two_means(s: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_two_means` of each group of samples at once: thresholds, spreads and means.
+
+    Args:
+        s: (N,) samples.
+        group: (N,) group index of each sample, 0 to G - 1 (G - 1 the largest given).
+
+    Returns:
+        (G,) threshold, white-black spread (0 for a group that does not split, or is empty)
+        and mean.
+    """
+    g = group.ravel()
+    n_groups = int(g.max()) + 1
+    count = np.bincount(g, minlength=n_groups).astype(np.float64)
+    total = np.bincount(g, weights=s, minlength=n_groups)
+    # each group's least and greatest sample, from the samples ordered by group
+    order = np.argsort(g, kind="stable")
+    used = np.flatnonzero(count > 0)
+    starts = np.concatenate([[0], np.cumsum(count[used])[:-1]]).astype(np.int64)
+    thr = np.zeros(n_groups)
+    thr[used] = 0.5 * (np.minimum.reduceat(s[order], starts) + np.maximum.reduceat(s[order], starts))
+    spread = np.zeros(n_groups)
+    live = np.ones(n_groups, dtype=bool)
+    for step in range(5):  # four updates of the threshold, then the class means at the last
+        dark = s <= thr[g]
+        n_dark = np.bincount(g, weights=dark, minlength=n_groups)
+        sum_dark = np.bincount(g, weights=np.where(dark, s, 0.0), minlength=n_groups)
+        live &= (n_dark > 0) & (n_dark < count)  # a group all on one side: one cluster
+        lo_mean = sum_dark / np.maximum(n_dark, 1.0)
+        hi_mean = (total - sum_dark) / np.maximum(count - n_dark, 1.0)
+        spread = np.where(live, hi_mean - lo_mean, 0.0)
+        if step < 4:
+            thr = np.where(live, 0.5 * (lo_mean + hi_mean), thr)
+    return thr, spread, total / np.maximum(count, 1.0)
+
+
+def span_level(samples: np.ndarray, rows: int, cols: int, window: int) -> np.ndarray:
+    """Cell samples placed between the darkest and brightest cells of their own neighbourhood.
+
+    What :func:`unmix` reads. A frame exposed across a screen change shows four levels (black,
+    white and the two blends), so the two-class split of :func:`level` does not find a block's
+    black and white; but a block of ``window x window`` cells almost always holds a cell black
+    in both frames and one white in both (each a quarter of the cells), and the light a room adds
+    to the panel (a flare, a reflection, backlight bleed) is nearly one value over it. Each
+    block's black level is the mean of its two darkest cells and its white level that of its two
+    brightest.
+
+    Args:
+        samples: (rows * cols,) mean intensity of each cell, row-major.
+        rows: Rows of cells (every copy of the matrix, stacked).
+        cols: Cells per row.
+        window: Side of the block of cells around each cell, cells (odd, at least 3); blocks
+            are mirrored at the matrix's edges.
+
+    Returns:
+        (rows * cols,) each cell's place between its block's black (0) and white (1) levels.
+    """
+    s = np.asarray(samples, dtype=np.float64).ravel()
+    n = window * window
+    v = np.partition(s[_block_cells(rows, cols, window)], (1, n - 2), axis=1)
+    lo = 0.5 * (v[:, 0] + v[:, 1])
+    hi = 0.5 * (v[:, -2] + v[:, -1])
+    return np.asarray((s - lo) / np.maximum(hi - lo, 1e-9), dtype=np.float64)
+
+
+@lru_cache(maxsize=8)
+def _block_cells(rows: int, cols: int, window: int) -> np.ndarray:
+    """(rows * cols, window**2) index of every cell of each cell's block, mirrored at the edges."""
+    grid = np.arange(rows * cols).reshape(rows, cols)
+    padded = np.pad(grid, window // 2, mode="reflect")
+    blocks = np.lib.stride_tricks.sliding_window_view(padded, (window, window))
+    return np.ascontiguousarray(blocks.reshape(rows * cols, window * window))
 
 
 def level(samples: np.ndarray, rows: int, cols: int, window: int, floor: float) -> np.ndarray:

@@ -224,6 +224,12 @@ class DetectorParams:
     panel. Within the image's copy decodings (``max_decodes``, ``max_keyed_decodes``)."""
     level_floor: float = 0.25
     """Least white-black spread of a block, as a fraction of the whole matrix's."""
+    blend_window: int = 5
+    """A frame exposed across a screen change is re-read (:func:`~oisac.link.modulation.unmix`)
+    with each cell placed between the darkest and brightest cells of a block of this many
+    cells a side (odd; :func:`~oisac.link.modulation.span_level`): the light a room adds to the
+    panel is nearly one value over a block, and a block of 25 holds a cell black in both frames
+    and one white in both with probability above 0.99."""
     blend_max_age: int = 2
     """Images after the last decoded packet during which a frame that does not decode is
     re-read as a blend of that packet and the next (:func:`~oisac.link.modulation.unmix`).
@@ -323,9 +329,10 @@ class DetectorParams:
             raise InputError(f"DetectorParams.clutter_window must be in (0, 1], got {self.clutter_window!r}")
         if self.max_candidates < 4:
             raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
-        w = self.level_window
-        if isinstance(w, bool) or not isinstance(w, int) or w < 3 or w % 2 == 0:
-            raise InputError(f"DetectorParams.level_window must be an odd integer >= 3, got {w!r}")
+        for name in ("level_window", "blend_window"):
+            w = getattr(self, name)
+            if isinstance(w, bool) or not isinstance(w, int) or w < 3 or w % 2 == 0:
+                raise InputError(f"DetectorParams.{name} must be an odd integer >= 3, got {w!r}")
         if not 0.0 < self.level_floor <= 1.0:
             raise InputError(f"DetectorParams.level_floor must be in (0, 1], got {self.level_floor!r}")
         m = self.max_completions
