@@ -43,9 +43,10 @@ def _unmix_reference(s: np.ndarray, older: np.ndarray) -> np.ndarray:
     lo, hi = np.percentile(s, [5, 95])
     span = hi - lo
     out = np.zeros(s.size)
+    band_of = BANDS
     for b in range(ROWS // 2):
         for a in (False, True):
-            idx = np.flatnonzero((BANDS == b) & (older == a))
+            idx = np.flatnonzero((band_of == b) & (older == a))
             v = s[idx]
             thr, spread = _two_means(v)
             if spread < 0.2 * span:
