@@ -425,11 +425,12 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     from oisac.cli.tools import ros_environment
 
     short = tmp_path / "column.toml"
-    # 9 s at 0.1 m/s, then a stop its planner shows 2.5 s ahead (the most the wire's age holds:
-    # on a loaded machine a shorter window has passed before robot 2 decodes a relayed plan)
+    # 15 s at 0.1 m/s, then a stop its planner shows 2.5 s ahead (the most the wire's age holds:
+    # on a loaded machine a shorter window has passed before robot 2 decodes a relayed plan, and
+    # a shorter run ended before robot 2 relayed the moving leader)
     short.write_text(
-        'name = "column"\nduration = 10.0\ns0 = [0.9, 0.0, 0.0]\nplan_horizon = 2.5\n\n'
-        "[[segment]]\nduration = 9.0\nv = 0.1\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n\n"
+        'name = "column"\nduration = 16.0\ns0 = [0.9, 0.0, 0.0]\nplan_horizon = 2.5\n\n'
+        "[[segment]]\nduration = 15.0\nv = 0.1\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n\n"
         "[[segment]]\nduration = 1.0\nv = 0.0\nomega = 0.0\ns_bar = [0.75, 0.0, 0.0]\n",
         encoding="utf-8",
     )
@@ -473,7 +474,7 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
         # what each follower relays of the leader, and from how far; the leader starts once every
         # node is connected, so on a slow machine the first relays two hops on may still be of
         # the leader standing: read them again until the moving leader has come through (its
-        # 9 s at 0.1 m/s)
+        # 15 s at 0.1 m/s)
         deadline = time.monotonic() + 8.0
         while not hops or (hops["robot2"][0] < 0.05 and time.monotonic() < deadline):
             for robot in ("robot1", "robot2"):
@@ -484,6 +485,7 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
                     text=True,
                     timeout=60,
                 )
+                assert "data: [" in echo.stdout, (robot, "relayed nothing while the column ran")
                 data = echo.stdout.split("data: [")[1].split("]")[0]
                 hops[robot] = [float(x) for x in data.split(",")]
         text = proc.communicate(timeout=180)[0]
@@ -508,7 +510,7 @@ def test_a_column_of_three_robots_runs_over_ros_each_in_its_namespace_and_relays
     assert abs(hops["robot2"][0] - 0.1) < 0.01  # the leader's 0.1 m/s
     for robot, (v, lead) in plans.items():  # the stop to come, within the planner's horizon
         assert abs(v) < 1e-3 and 0.0 < lead <= 2.5, (robot, plans)
-    assert "the scenario ended at 10 s" in text, text[-3000:]
+    assert "the scenario ended at 16 s" in text, text[-3000:]
     status = [line for line in text.splitlines() if "sim_pair: t " in line]
     assert status, text[-3000:]
     last = status[-1]
