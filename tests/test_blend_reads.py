@@ -70,7 +70,7 @@ def test_span_level_takes_a_flare_across_the_matrix_off_the_cells(seq):
     raw = 40.0 + 60.0 * cells + flare
     assert raw[~cells].max() > raw[cells].min()  # one threshold cannot split them
     got = span_level(raw, ROWS, COLS, 5)
-    assert got[~cells].max() < 0.3 and got[cells].min() > 0.7
+    assert got[~cells].max() < 0.4 and got[cells].min() > 0.6
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -198,15 +198,16 @@ def span_level(samples: np.ndarray, rows: int, cols: int, window: int) -> np.nda
         samples: (rows * cols,) mean intensity of each cell, row-major.
         rows: Rows of cells (every copy of the matrix, stacked).
         cols: Cells per row.
-        window: Side of the block of cells around each cell, cells (odd, at least 3); blocks
-            are mirrored at the matrix's edges.
+        window: Side of the block of cells around each cell, cells (odd, at least 3); a block
+            at the matrix's edge is moved inwards to lie within it.
 
     Returns:
         (rows * cols,) each cell's place between its block's black (0) and white (1) levels.
     """
     s = np.asarray(samples, dtype=np.float64).ravel()
-    n = window * window
-    v = np.partition(s[_block_cells(rows, cols, window)], (1, n - 2), axis=1)
+    blocks = s[_block_cells(rows, cols, window)]
+    n = blocks.shape[1]
+    v = np.partition(blocks, (1, n - 2), axis=1)
     lo = 0.5 * (v[:, 0] + v[:, 1])
     hi = 0.5 * (v[:, -2] + v[:, -1])
     return np.asarray((s - lo) / np.maximum(hi - lo, 1e-9), dtype=np.float64)
@@ -214,11 +215,19 @@ def span_level(samples: np.ndarray, rows: int, cols: int, window: int) -> np.nda
 
 @lru_cache(maxsize=8)
 def _block_cells(rows: int, cols: int, window: int) -> np.ndarray:
-    """(rows * cols, window**2) index of every cell of each cell's block, mirrored at the edges."""
-    grid = np.arange(rows * cols).reshape(rows, cols)
-    padded = np.pad(grid, window // 2, mode="reflect")
-    blocks = np.lib.stride_tricks.sliding_window_view(padded, (window, window))
-    return np.ascontiguousarray(blocks.reshape(rows * cols, window * window))
+    """(rows * cols, window**2) index of the cells of each cell's block.
+
+    A block near the matrix's edge is moved inwards, so that it holds ``window**2`` distinct
+    cells (a mirrored block holds as few as ``(window // 2 + 1)**2``, and is the likelier to
+    miss a cell black or white in both frames); a window wider than the matrix is cut to it.
+    """
+    wy, wx = min(window, rows), min(window, cols)
+    top = np.clip(np.arange(rows) - wy // 2, 0, rows - wy)
+    left = np.clip(np.arange(cols) - wx // 2, 0, cols - wx)
+    ys = top[:, None] + np.arange(wy)[None, :]  # (rows, wy)
+    xs = left[:, None] + np.arange(wx)[None, :]  # (cols, wx)
+    cells = ys[:, None, :, None] * cols + xs[None, :, None, :]  # (rows, cols, wy, wx)
+    return np.ascontiguousarray(cells.reshape(rows * cols, wy * wx))
 
 
 def level(samples: np.ndarray, rows: int, cols: int, window: int, floor: float) -> np.ndarray:

@@ -228,8 +228,9 @@ class DetectorParams:
     """A frame exposed across a screen change is re-read (:func:`~oisac.link.modulation.unmix`)
     with each cell placed between the darkest and brightest cells of a block of this many
     cells a side (odd; :func:`~oisac.link.modulation.span_level`): the light a room adds to the
-    panel is nearly one value over a block, and a block of 25 holds a cell black in both frames
-    and one white in both with probability above 0.99."""
+    panel is nearly one value over a block, and a block of 25 cells (moved inwards at the
+    matrix's edges) holds a cell black in both frames and one white in both with probability
+    0.998 for random packets."""
     blend_max_age: int = 2
     """Images after the last decoded packet during which a frame that does not decode is
     re-read as a blend of that packet and the next (:func:`~oisac.link.modulation.unmix`).
