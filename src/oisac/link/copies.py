@@ -37,9 +37,9 @@ __all__ = ["CopyDecoder"]
 MIN_CELL_CONTRAST = 10.0  # least white-black spread of the data cells, grey levels
 MIN_UNMIXED_SPREAD = 0.5  # least spread of re-read blended cells, in class spreads
 # An image that decoded is re-read for a second packet only if this fraction of its cells lies
-# over BLEND_GAP (of its neighbourhood's black-white span) from the decoded packet's levels. A
-# second packet differs from the first in half the cells of the copies it shows, and re-reads
-# only where its weight splits a class by 0.2 of the span (modulation's _UNMIX_SPLIT).
+# over BLEND_GAP (of the black-white span) off the decoded packet's levels. A second packet
+# differs from the first in half the cells of the copies it shows, and re-reads only where its
+# weight splits a class by 0.2 of the span (modulation's _UNMIX_SPLIT).
 BLEND_CELLS = 0.125
 BLEND_GAP = 0.1
 
@@ -157,10 +157,10 @@ class CopyDecoder:
         of it in a torn frame) is not decoded. An image of one screen frame, whose cells lie at
         their own packet's levels, is not re-read at all.
         """
+        if not _off_levels(cell_means, cells):
+            return None
         lay = self.layout
         levelled = span_level(cell_means, lay.rows_total, lay.cells_x, self.params.blend_window)
-        if np.mean(np.abs(levelled - cells) > BLEND_GAP) < BLEND_CELLS:
-            return None
         own = cells[: self.modem.n_bits]
         for means in self._reads(unmix(levelled, cells, self._bands).reshape(lay.copies, -1)):
             if budget[0] <= 0:
@@ -220,6 +220,27 @@ class CopyDecoder:
         if len(copies) > 1:
             yield copies.mean(axis=0)
         yield from copies
+
+
+def _off_levels(cell_means: np.ndarray, cells: np.ndarray) -> bool:
+    """Whether over BLEND_CELLS of the cells lie over BLEND_GAP off the decoded packet's levels.
+
+    The levels: the 90th percentile of the cells it shows white and the 10th of those it shows
+    black (a blend's cells of the other packet lie between them). A cheap test against the
+    whole matrix, so that an image of one screen frame costs almost nothing more; light the
+    room adds unevenly makes it pass too, and then costs only the re-read.
+    """
+    white, black = cell_means[cells], cell_means[~cells]
+    if white.size < 2 or black.size < 2:
+        return True
+    k_hi, k_lo = int(0.9 * (white.size - 1)), int(0.1 * (black.size - 1))
+    hi = float(np.partition(white, k_hi)[k_hi])
+    lo = float(np.partition(black, k_lo)[k_lo])
+    span = hi - lo
+    if span <= 0.0:
+        return True
+    off = np.count_nonzero(white < hi - BLEND_GAP * span) + np.count_nonzero(black > lo + BLEND_GAP * span)
+    return bool(off >= BLEND_CELLS * cells.size)
 
 
 def _is_newer(packet: Packet, than: Packet) -> bool:
