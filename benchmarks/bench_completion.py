@@ -8,8 +8,8 @@ metered on the screen by that run's own receiver) are decoded again by two recei
 image by image (each keeps its own tracking state): one with the defaults and one without the
 step compared. ``completion``: completing a screen from one edge, off with
 ``DetectorParams(max_completions=0)``. ``second-read``: a decoded blend read once more for its
-other packet (:class:`~oisac.link.copies.CopyDecoder`), off in the benchmark only, by replacing
-that receiver's read with one that finds nothing. Prints, per point, the frames each decoded
+other packet (:class:`~oisac.link.copies.CopyDecoder`), off with
+``DetectorParams(blend_second_read=False)``. Prints, per point, the frames each decoded
 and its time per image (mean, median, 90th percentile, most), ms.
 """
 
@@ -33,9 +33,7 @@ def _without(step: str) -> Receiver:
     """A receiver with the defaults but for ``step``."""
     if step == "completion":
         return Receiver(params=DetectorParams(max_completions=0))
-    rx = Receiver()
-    rx._copies._newer = lambda *args, **kwargs: None  # type: ignore[method-assign]
-    return rx
+    return Receiver(params=DetectorParams(blend_second_read=False))
 
 
 def point(

@@ -101,3 +101,22 @@ def test_a_matrix_of_one_packet_is_not_reread_for_a_second(monkeypatch):
 def test_bad_blend_window_is_refused_naming_it():
     with pytest.raises(ValueError, match="blend_window"):
         DetectorParams(blend_window=4)
+
+
+def _blend_means(older: Packet, newer: Packet, w_old: float) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    mixed = w_old * _cells(older) + (1.0 - w_old) * _cells(newer)
+    return 40.0 + 150.0 * mixed + rng.normal(0.0, 3.0, ROWS * COLS)
+
+
+@pytest.mark.parametrize(("second_read", "want"), [(True, 21), (False, 20)])
+def test_the_second_read_of_a_decoded_blend_can_be_turned_off(second_read, want):
+    means = _blend_means(Packet(0.3, 0.1, 20), Packet(-0.2, -0.05, 21), 0.72)
+    decoder = CopyDecoder(LAY, LIM, None, DetectorParams(blend_second_read=second_read))
+    got, _, _ = decoder.decode(means, {}, [4])
+    assert got is not None and got.seq == want
+
+
+def test_a_bad_second_read_setting_is_refused_naming_it():
+    with pytest.raises(ValueError, match="blend_second_read"):
+        DetectorParams(blend_second_read=1)  # type: ignore[arg-type]

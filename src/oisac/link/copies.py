@@ -52,7 +52,7 @@ class CopyDecoder:
         limits: Velocity range of the quantiser.
         verifier: With a key: the freshness verifier every decoding goes through.
         params: ``level_window`` and ``level_floor`` (reads against each cell's neighbourhood),
-            ``blend_window`` and ``blend_max_age`` are used.
+            ``blend_window``, ``blend_second_read`` and ``blend_max_age`` are used.
     """
 
     def __init__(
@@ -105,7 +105,7 @@ class CopyDecoder:
             if got is None:
                 continue
             packet, cells = got
-            if plain:  # a blend read as one of its packets: the other, if newer, instead
+            if plain and self.params.blend_second_read:  # a blend read as one packet: the other, if newer
                 newer = self._newer(cell_means, packet, cells, seen, timings, budget)
                 packet, cells = newer or got
             self._older, self._since = cells, 0

@@ -231,6 +231,13 @@ class DetectorParams:
     panel is nearly one value over a block, and a block of 25 cells (moved inwards at the
     matrix's edges) holds a cell black in both frames and one white in both with probability
     0.998 for random packets."""
+    blend_second_read: bool = True
+    """A decoded image whose cells lie off its packet's levels (over 1/8 of them) is read once
+    more against that packet, for the other packet of a blend, and the newer is taken. It
+    lowers the loss where every row blends (0.5 m on the wild model: 0.026 to 0.011) and costs
+    up to 3 decodings and 1-2 ms an image that passes the test, as most images of a blurred
+    screen do (``benchmarks/bench_completion.py --compare second-read``); off, a blend that
+    decodes gives its dominant packet."""
     blend_max_age: int = 2
     """Images after the last decoded packet during which a frame that does not decode is
     re-read as a blend of that packet and the next (:func:`~oisac.link.modulation.unmix`).
@@ -330,6 +337,10 @@ class DetectorParams:
             raise InputError(f"DetectorParams.clutter_window must be in (0, 1], got {self.clutter_window!r}")
         if self.max_candidates < 4:
             raise InputError(f"DetectorParams.max_candidates must be at least 4, got {self.max_candidates}")
+        if not isinstance(self.blend_second_read, bool):
+            raise InputError(
+                f"DetectorParams.blend_second_read must be True or False, got {self.blend_second_read!r}"
+            )
         for name in ("level_window", "blend_window"):
             w = getattr(self, name)
             if isinstance(w, bool) or not isinstance(w, int) or w < 3 or w % 2 == 0:
