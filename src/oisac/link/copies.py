@@ -159,10 +159,8 @@ class CopyDecoder:
         """
         if not _off_levels(cell_means, cells):
             return None
-        lay = self.layout
-        levelled = span_level(cell_means, lay.rows_total, lay.cells_x, self.params.blend_window)
         own = cells[: self.modem.n_bits]
-        for means in self._reads(unmix(levelled, cells, self._bands).reshape(lay.copies, -1)):
+        for means in self._reads(self._unmixed(cell_means, cells)):
             if budget[0] <= 0:
                 return None
             if np.array_equal(means > 0, own):
